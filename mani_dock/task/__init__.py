@@ -1,0 +1,1 @@
+"""The docking task: environment, robot, scene and sensors."""

@@ -1,0 +1,429 @@
+"""MobileDock-v1: a mobile robot docks at its charging station in a procedural room."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict
+from typing import Any
+
+import numpy as np
+import sapien
+import torch
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils import sapien_utils
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs import Actor, Pose
+from mani_skill.utils.structs.types import GPUMemoryConfig, SimConfig
+
+from mani_dock.task import geometry
+from mani_dock.task.robot import Giraff
+from mani_dock.task.scene import (
+    FURNITURE_KINDS,
+    OBSTACLE_KINDS,
+    PARK_Z,
+    PatternSpec,
+    RoomSpec,
+    StationSpec,
+    build_furniture,
+    build_pattern,
+    build_room,
+    build_station,
+)
+from mani_dock.task.sensors import (
+    HEAD_CAMERA_UID,
+    LIDAR_UID_PREFIX,
+    HeadCameraSpec,
+    LidarSpec,
+    beam_pixel_lookup,
+    resample_beams,
+    strip_ranges,
+)
+
+CONTROL_FREQ = 10  # Hz
+EPISODE_SECONDS = 100.0  # the paper's evaluation budget per docking task
+MAX_EPISODE_STEPS = int(EPISODE_SECONDS * CONTROL_FREQ)
+
+
+def _check_range(name: str, value, lower: float | None = None, upper: float | None = None):
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a (min, max) pair, got {value!r}") from None
+    if lo > hi:
+        raise ValueError(f"{name}: min {lo} is greater than max {hi}")
+    if (lower is not None and lo < lower) or (upper is not None and hi > upper):
+        raise ValueError(f"{name} must lie within [{lower}, {upper}], got {(lo, hi)}")
+    return lo, hi
+
+
+@register_env("MobileDock-v1", max_episode_steps=MAX_EPISODE_STEPS)
+class MobileDockEnv(BaseEnv):
+    """
+    **Task Description:**
+    A Giraff-like robot with a tilting RGB head camera and a front 2D laser scanner must drive to
+    its charging station, marked by three dark circles on a white rectangle, and dock: bring its
+    front charging contacts onto the station's docking face, square to it.
+
+    **Randomizations:**
+    - at each reconfiguration: room size, wall and floor colours, station colour, pattern
+      contrast, the kind, size and colours of `furniture` pieces and `obstacles`, lighting
+      (ambient level, a directional and a point light of random direction, colour, intensity)
+    - at each episode: the robot's start, 1-4 m from the docked pose, at a bearing of +-45 deg
+      off the station's normal, facing the station with a +-60 deg heading offset (so the
+      pattern is sometimes off-centre or out of view), head tilt 0.1-0.4 rad; `obstacles`
+      placed between the start and the station, off the straight line so a path stays free;
+      furniture placed clear of the start, the station and the corridor between them
+
+    **Success Conditions:**
+    - the charging contacts are within `success_distance` (5 cm) of the docking point and the
+      robot's heading within `success_heading_deg` (10 deg) of the docking heading
+    - failure: any contact of the robot with anything but the station's docking face
+    - time limit: 100 s of simulated time (1000 steps at 10 Hz)
+    """
+
+    SUPPORTED_ROBOTS = ["giraff"]
+    SUPPORTED_REWARD_MODES = ("sparse", "none")
+    agent: Giraff
+
+    docking_heading = 0.0  # the robot faces +x, towards the station's wall, when docked
+    collision_force_threshold = 1.0  # N of contact force with anything but the docking face
+    furniture_corridor_half_width = 1.1  # m kept free around the start-to-station line
+    obstacle_lateral_offset = 0.2  # m, at most, of an obstacle's centre off that line
+
+    def __init__(
+        self,
+        *args,
+        robot_uids: str = "giraff",
+        obstacles: int = 0,
+        furniture: int = 6,
+        start_distance: tuple[float, float] = (1.0, 4.0),
+        start_bearing_deg: tuple[float, float] = (-45.0, 45.0),
+        start_heading_deg: tuple[float, float] = (-60.0, 60.0),
+        start_tilt: tuple[float, float] = (0.1, 0.4),
+        success_distance: float = 0.05,
+        success_heading_deg: float = 10.0,
+        camera_width: int = 128,
+        camera_height: int = 96,
+        camera_fov_deg: float = 60.0,
+        lidar_beams: int = 90,
+        lidar_fov_deg: float = 180.0,
+        lidar_max_range: float = 8.0,
+        room_depth: tuple[float, float] = (5.0, 8.0),
+        room_width: tuple[float, float] = (5.0, 8.0),
+        pattern: PatternSpec | dict | None = None,
+        reconfiguration_freq: int | None = None,
+        num_envs: int = 1,
+        **kwargs,
+    ):
+        if robot_uids != "giraff":
+            raise ValueError(f"robot_uids={robot_uids!r}: MobileDock-v1 supports only 'giraff'")
+        control_mode = kwargs.get("control_mode")
+        modes = ("pd_base_vel_tilt_delta", "pd_base_vel_tilt_pos")
+        if control_mode is not None and control_mode not in modes:
+            raise ValueError(f"control_mode={control_mode!r} is not one of {modes}")
+        if int(obstacles) != obstacles or obstacles < 0:
+            raise ValueError(f"obstacles must be a non-negative integer, got {obstacles!r}")
+        if int(furniture) != furniture or furniture < 0:
+            raise ValueError(f"furniture must be a non-negative integer, got {furniture!r}")
+        self.num_obstacles = int(obstacles)
+        self.num_furniture = int(furniture)
+        self.start_distance = _check_range("start_distance", start_distance, lower=0.3)
+        self.start_bearing = tuple(
+            math.radians(v) for v in _check_range("start_bearing_deg", start_bearing_deg, -90, 90)
+        )
+        self.start_heading = tuple(
+            math.radians(v) for v in _check_range("start_heading_deg", start_heading_deg, -180, 180)
+        )
+        self.start_tilt = _check_range("start_tilt", start_tilt, *Giraff.tilt_limits)
+        if success_distance <= 0 or not 0 < success_heading_deg <= 180:
+            raise ValueError(
+                "success_distance must be > 0 and success_heading_deg in (0, 180], got "
+                f"{success_distance}, {success_heading_deg}"
+            )
+        self.success_distance = float(success_distance)
+        self.success_heading = math.radians(success_heading_deg)
+        self.head_camera = HeadCameraSpec(camera_width, camera_height, camera_fov_deg)
+        self.lidar = LidarSpec(lidar_beams, lidar_fov_deg, lidar_max_range)
+        self.room = RoomSpec(
+            _check_range("room_depth", room_depth, lower=0.1),
+            _check_range("room_width", room_width, lower=0.1),
+        )
+        if self.room.depth[0] < self.start_distance[1] + 1.0:
+            raise ValueError(
+                f"room_depth min {self.room.depth[0]} leaves no room for start_distance max "
+                f"{self.start_distance[1]}: keep room_depth min >= start_distance max + 1"
+            )
+        if isinstance(pattern, dict):
+            pattern = PatternSpec(**pattern)
+        self.pattern_spec = pattern or PatternSpec()
+        self.station_spec = StationSpec()
+        if reconfiguration_freq is None:
+            # one CPU env: a new room every episode (cheap with primitives); GPU: keep the batch
+            reconfiguration_freq = 1 if num_envs == 1 else 0
+        camera, pixel, weight = beam_pixel_lookup(self.lidar)
+        self._beam_lookup = (camera, pixel, weight)
+        self._pending_lidar: torch.Tensor | None = None
+        super().__init__(
+            *args,
+            robot_uids=robot_uids,
+            reconfiguration_freq=reconfiguration_freq,
+            num_envs=num_envs,
+            **kwargs,
+        )
+
+    # ------------------------------------------------------------------ sensors and sim
+    @property
+    def _default_sim_config(self):
+        return SimConfig(
+            sim_freq=50,
+            control_freq=CONTROL_FREQ,
+            spacing=20,  # rooms are up to 8 m: keep GPU sub-scenes apart
+            gpu_memory_config=GPUMemoryConfig(max_rigid_contact_count=2**20),
+        )
+
+    @property
+    def _default_sensor_configs(self):
+        return [self.head_camera.config(self.agent.head_camera_link)] + self.lidar.configs(
+            self.agent.laser_link
+        )
+
+    @property
+    def _default_human_render_camera_configs(self):
+        pose = sapien_utils.look_at(eye=[-3.6, -2.1, 2.4], target=[-1.2, 0.3, 0.2])
+        return CameraConfig("render_camera", pose=pose, width=512, height=384, fov=1.1)
+
+    # ------------------------------------------------------------------ loading
+    def _load_agent(self, options: dict):
+        # The root stays at the origin: the base moves through its x / y / yaw joints.
+        super()._load_agent(options, sapien.Pose())
+
+    def _load_scene(self, options: dict):
+        n = self.num_envs
+        rooms, stations, faces, patterns = [], [], [], []
+        furniture = [[] for _ in range(self.num_furniture)]
+        obstacles = [[] for _ in range(self.num_obstacles)]
+        room_min, room_max = np.zeros((n, 2)), np.zeros((n, 2))
+        furniture_radius = np.zeros((n, self.num_furniture))
+        obstacle_radius = np.zeros((n, self.num_obstacles))
+        for i in range(n):
+            rng = self._batched_episode_rng[i]
+            depth = rng.uniform(*self.room.depth)
+            width = rng.uniform(*self.room.width)
+            y_min = rng.uniform(-(width - 1.0), -self.room.station_side_margin)
+            room_min[i], room_max[i] = (-depth, y_min), (0.0, y_min + width)
+            rooms += build_room(self.scene, i, depth, width, y_min, rng)
+            body, face = build_station(self.scene, self.station_spec, i, rng)
+            stations.append(body)
+            faces.append(face)
+            patterns.append(
+                build_pattern(self.scene, self.pattern_spec, self.station_spec.pattern_x, i, rng)
+            )
+            for k in range(self.num_furniture):
+                actor, furniture_radius[i, k] = build_furniture(
+                    self.scene, rng.choice(FURNITURE_KINDS), i, f"furniture_{k}", rng
+                )
+                furniture[k].append(actor)
+            for k in range(self.num_obstacles):
+                actor, obstacle_radius[i, k] = build_furniture(
+                    self.scene, rng.choice(OBSTACLE_KINDS), i, f"obstacle_{k}", rng
+                )
+                obstacles[k].append(actor)
+        self.room_actors = rooms
+        self.station = Actor.merge(stations, name="station")
+        self.dock_face = Actor.merge(faces, name="dock_face")
+        self.pattern = Actor.merge(patterns, name="pattern")
+        self.furniture = [Actor.merge(f, name=f"furniture_{k}") for k, f in enumerate(furniture)]
+        self.obstacles = [Actor.merge(o, name=f"obstacle_{k}") for k, o in enumerate(obstacles)]
+        as_tensor = lambda a: torch.as_tensor(a, dtype=torch.float32, device=self.device)
+        self.room_min, self.room_max = as_tensor(room_min), as_tensor(room_max)
+        self.furniture_radius = as_tensor(furniture_radius)
+        self.obstacle_radius = as_tensor(obstacle_radius)
+        st = self.station_spec
+        self.dock_xy = torch.tensor([st.dock_x, 0.0], device=self.device)
+        self.docked_base_xy = self.dock_xy - torch.tensor([Giraff.base_radius, 0.0], device=self.device)
+
+    def _load_lighting(self, options: dict):
+        ambient = self._batched_episode_rng[0].uniform(0.15, 0.45)
+        self.scene.set_ambient_light([ambient] * 3)
+        for i in range(self.num_envs):
+            rng = self._batched_episode_rng[i]
+            tint = np.array([1.0, rng.uniform(0.85, 1.0), rng.uniform(0.7, 1.0)])
+            if rng.rand() < 0.5:
+                tint = tint[::-1]  # cool light as often as warm
+            direction = [rng.uniform(-1, 1), rng.uniform(-1, 1), -1.0]
+            self.scene.add_directional_light(
+                direction, (tint * rng.uniform(0.3, 1.2)).tolist(), scene_idxs=[i]
+            )
+            x = rng.uniform(self.room_min[i, 0].item() + 1, -1.0)
+            y = rng.uniform(self.room_min[i, 1].item() + 1, self.room_max[i, 1].item() - 1)
+            self.scene.add_point_light(
+                [x, y, 2.3], (tint * rng.uniform(0.5, 4.0)).tolist(), scene_idxs=[i]
+            )
+
+    # ------------------------------------------------------------------ episodes
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        with torch.device(self.device):
+            b = len(env_idx)
+            room_min, room_max = self.room_min[env_idx], self.room_max[env_idx]
+            r = Giraff.base_radius
+            start_xy, start_yaw = geometry.sample_start_poses(
+                self.docked_base_xy, room_min, room_max, self.start_distance,
+                self.start_bearing, self.start_heading, margin=r + 0.15,
+            )
+            lo, hi = self.start_tilt
+            tilt = lo + (hi - lo) * torch.rand(b)
+            self.agent.robot.set_qpos(torch.stack([start_xy[:, 0], start_xy[:, 1], start_yaw, tilt], 1))
+            self.agent.robot.set_qvel(torch.zeros(b, 4))
+
+            # keep-out circles: start, docked pose, station; then each object placed
+            keep_xy = [start_xy, self.docked_base_xy.expand(b, 2), torch.zeros(b, 2)]
+            keep_r = [torch.full((b,), r + 0.15), torch.full((b,), r + 0.15), torch.full((b,), 0.5)]
+            docked = self.docked_base_xy.expand(b, 2)
+            for k, obstacle in enumerate(self.obstacles):
+                radius = self.obstacle_radius[env_idx, k]
+                # spread along the path: obstacle k in the k-th slice of [0.25, 0.75]
+                t0 = 0.25 + 0.5 * k / len(self.obstacles)
+                t = t0 + 0.5 / len(self.obstacles) * torch.rand(b, 8)
+                path = docked - start_xy
+                normal = torch.stack([-path[:, 1], path[:, 0]], 1) / torch.linalg.norm(path, dim=1, keepdim=True)
+                side = self.obstacle_lateral_offset * (2 * torch.rand(b, 8) - 1)
+                candidates = start_xy[:, None] + t[..., None] * path[:, None] + side[..., None] * normal[:, None]
+                xy, found, _ = geometry.place_clear_of(
+                    candidates, radius, torch.stack(keep_xy, 1), torch.stack(keep_r, 1) + 0.05
+                )
+                self._place(obstacle, xy, torch.rand(b) * 2 * math.pi, found)
+                keep_xy.append(xy)
+                keep_r.append(torch.where(found, radius, -torch.ones(b)))
+            for k, piece in enumerate(self.furniture):
+                radius = self.furniture_radius[env_idx, k]
+                xy, yaw = self._furniture_candidates(room_min, room_max, radius, 32)
+                chosen, found, first = geometry.place_clear_of(
+                    xy, radius, torch.stack(keep_xy, 1), torch.stack(keep_r, 1) + 0.05,
+                    segment=(start_xy, docked), segment_clearance=self.furniture_corridor_half_width,
+                )
+                self._place(piece, chosen, yaw[torch.arange(b), first], found)
+                keep_xy.append(chosen)
+                keep_r.append(torch.where(found, radius, -torch.ones(b)))
+
+    def _furniture_candidates(self, room_min, room_max, radius, m: int):
+        """Candidate poses: half against a wall, back to it; half anywhere, any yaw."""
+        b = radius.shape[0]
+        lo, hi = room_min[:, None] + radius[:, None, None], room_max[:, None] - radius[:, None, None]
+        xy = lo + (hi - lo) * torch.rand(b, m, 2)
+        yaw = torch.rand(b, m) * 2 * math.pi
+        wall = torch.randint(0, 4, (b, m))
+        against = torch.rand(b, m) < 0.5
+        # wall 0: x = room_min (back), 1: y = room_min, 2: y = room_max, 3: x = 0 (station wall)
+        snap_x = torch.where(wall == 0, lo[..., 0], hi[..., 0])
+        snap_y = torch.where(wall == 1, lo[..., 1], hi[..., 1])
+        wall_yaw = torch.tensor([math.pi, -math.pi / 2, math.pi / 2, 0.0])[wall]
+        use_x = against & ((wall == 0) | (wall == 3))
+        use_y = against & ((wall == 1) | (wall == 2))
+        xy = torch.stack([torch.where(use_x, snap_x, xy[..., 0]), torch.where(use_y, snap_y, xy[..., 1])], -1)
+        return xy, torch.where(against, wall_yaw, yaw)
+
+    def _place(self, actor: Actor, xy: torch.Tensor, yaw: torch.Tensor, found: torch.Tensor):
+        z = torch.where(found, torch.zeros_like(yaw), torch.full_like(yaw, PARK_Z))
+        p = torch.cat([xy, z[:, None]], 1)
+        actor.set_pose(Pose.create_from_pq(p, geometry.yaw_to_quat(yaw)))
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self) -> dict[str, torch.Tensor]:
+        pose2d = self.agent.base_pose_2d
+        contacts_xy = self.agent.charging_contacts_link.pose.p[:, :2]
+        distance, heading = geometry.dock_errors(contacts_xy, pose2d[:, 2], self.dock_xy, self.docking_heading)
+        link_forces = self.agent.robot.get_net_contact_forces(self.agent.body_link_names)
+        dock_push = self.scene.get_pairwise_contact_forces(self.agent.base_link, self.dock_face)
+        other_force = torch.linalg.norm(link_forces.sum(1) - dock_push, dim=-1)
+        collision = other_force > self.collision_force_threshold
+        success = (distance < self.success_distance) & (heading.abs() < self.success_heading)
+        return dict(
+            success=success & ~collision,
+            fail=collision,
+            dock_distance=distance,
+            dock_heading_error=heading,
+            collision_force=other_force,
+        )
+
+    # ------------------------------------------------------------------ observations
+    def _lidar_sensors(self):
+        return [s for uid, s in self._sensors.items() if uid.startswith(LIDAR_UID_PREFIX)]
+
+    def _read_lidar(self) -> torch.Tensor:
+        strips = [s.get_obs(rgb=False, depth=False, segmentation=False, position=True)["position"] for s in self._lidar_sensors()]
+        # each strip: (N, 1, W, 3) int16 millimetres in the camera's OpenGL frame
+        pixel_ranges = torch.stack([strip_ranges(s[:, 0]) for s in strips], 1)
+        camera, pixel, weight = (torch.as_tensor(a, device=pixel_ranges.device) for a in self._beam_lookup)
+        return resample_beams(
+            pixel_ranges, camera, pixel, weight.float(), self.lidar.min_range, self.lidar.max_range
+        ).to(self.device)
+
+    def _get_obs_sensor_data(self, apply_texture_transforms: bool = True) -> dict:
+        """Render every camera once; the lidar strips go to `extra`, not `sensor_data`."""
+        for obj in self._hidden_objects:
+            obj.hide_visual()
+        self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+        self.capture_sensor_data()
+        self._pending_lidar = self._read_lidar()
+        visual = self.obs_mode_struct.visual
+        head = self._sensors[HEAD_CAMERA_UID]
+        if self.obs_mode in ("state", "state_dict"):
+            data = head.get_obs(position=False, segmentation=False, apply_texture_transforms=apply_texture_transforms)
+        else:
+            data = head.get_obs(
+                rgb=visual.rgb, depth=visual.depth, position=visual.position,
+                segmentation=visual.segmentation, normal=visual.normal, albedo=visual.albedo,
+                apply_texture_transforms=apply_texture_transforms,
+            )
+        if self.backend.render_device.is_cuda():
+            torch.cuda.synchronize()
+        return {HEAD_CAMERA_UID: data}
+
+    def get_sensor_params(self) -> dict[str, dict[str, torch.Tensor]]:
+        return {HEAD_CAMERA_UID: self._sensors[HEAD_CAMERA_UID].get_params()}
+
+    def _get_obs_with_sensor_data(self, info: dict, apply_texture_transforms: bool = True) -> dict:
+        sensor_data = self._get_obs_sensor_data(apply_texture_transforms)  # also reads the lidar
+        return dict(
+            agent=self._get_obs_agent(),
+            extra=self._get_obs_extra(info),
+            sensor_param=self.get_sensor_params(),
+            sensor_data=sensor_data,
+        )
+
+    def lidar_ranges(self) -> torch.Tensor:
+        """(N, beams) laser ranges in metres, rendering only the laser's cameras."""
+        self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+        for sensor in self._lidar_sensors():
+            sensor.capture()
+        return self._read_lidar()
+
+    def _get_obs_extra(self, info: dict) -> dict[str, torch.Tensor]:
+        lidar = self._pending_lidar if self._pending_lidar is not None else self.lidar_ranges()
+        self._pending_lidar = None
+        extra = dict(lidar=lidar)
+        if self.obs_mode_struct.use_state:
+            pose2d = self.agent.base_pose_2d
+            heading = geometry.wrap_angle(self.docking_heading - pose2d[:, 2])
+            extra["dock_pose"] = torch.cat(
+                [geometry.world_to_robot(self.dock_xy.expand(self.num_envs, 2), pose2d),
+                 torch.cos(heading)[:, None], torch.sin(heading)[:, None]], 1,
+            )
+        return extra
+
+    # ------------------------------------------------------------------ rewards
+    def compute_sparse_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
+        """+1 on docking, 0 otherwise (a crash ends the episode with nothing)."""
+        return info["success"].float()
+
+    def task_config(self) -> dict:
+        """The task's settings, for logs and checkpoints."""
+        return dict(
+            obstacles=self.num_obstacles, furniture=self.num_furniture,
+            start_distance=self.start_distance, start_bearing=self.start_bearing,
+            start_heading=self.start_heading, start_tilt=self.start_tilt,
+            success_distance=self.success_distance, success_heading=self.success_heading,
+            head_camera=asdict(self.head_camera), lidar=asdict(self.lidar),
+            pattern=asdict(self.pattern_spec), station=asdict(self.station_spec),
+        )

@@ -1,0 +1,107 @@
+"""Pure, batched 2D geometry of the docking task (torch, any device)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+
+def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
+    """Angle wrapped to [-pi, pi)."""
+    return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
+
+
+def yaw_to_quat(yaw: torch.Tensor) -> torch.Tensor:
+    """(N,) yaw -> (N, 4) wxyz quaternion about +z."""
+    zeros = torch.zeros_like(yaw)
+    return torch.stack([torch.cos(yaw / 2), zeros, zeros, torch.sin(yaw / 2)], dim=-1)
+
+
+def point_segment_distance(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Distance from points p (..., 2) to segments a-b (..., 2), broadcasting."""
+    ab = b - a
+    t = ((p - a) * ab).sum(-1) / (ab * ab).sum(-1).clamp_min(1e-9)
+    closest = a + t.clamp(0, 1).unsqueeze(-1) * ab
+    return torch.linalg.norm(p - closest, dim=-1)
+
+
+def dock_errors(
+    contacts_xy: torch.Tensor, robot_yaw: torch.Tensor, dock_xy: torch.Tensor, dock_yaw: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Distance (m) from the charging contacts to the docking point and the signed heading error
+    (rad) of the robot relative to the docking heading."""
+    distance = torch.linalg.norm(contacts_xy - dock_xy, dim=-1)
+    heading = wrap_angle(robot_yaw - dock_yaw)
+    return distance, heading
+
+
+def world_to_robot(points_xy: torch.Tensor, robot_pose_2d: torch.Tensor) -> torch.Tensor:
+    """Express world points (N, 2) in the robot's frame given its (N, 3) x, y, yaw."""
+    d = points_xy - robot_pose_2d[:, :2]
+    c, s = torch.cos(robot_pose_2d[:, 2]), torch.sin(robot_pose_2d[:, 2])
+    return torch.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], dim=-1)
+
+
+def sample_start_poses(
+    docked_xy: torch.Tensor,
+    room_min: torch.Tensor,
+    room_max: torch.Tensor,
+    distance: tuple[float, float],
+    bearing: tuple[float, float],
+    heading: tuple[float, float],
+    margin: float,
+    tries: int = 32,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Start poses around the docked pose, inside the room.
+
+    The start lies `distance` m from the docked base centre `docked_xy` (2,), at `bearing` rad off
+    the station's normal (-x), and faces the station with a `heading` rad offset. Candidates that
+    leave less than `margin` to a wall (room bounds (N, 2)) are redrawn; after `tries` the last
+    one is pushed inside. Returns (N, 2) positions and (N,) yaws.
+    """
+    n, device = room_min.shape[0], room_min.device
+
+    def uniform(lo_hi, *shape):
+        lo, hi = lo_hi
+        return lo + (hi - lo) * torch.rand(*shape, device=device)
+
+    d = uniform(distance, n, tries)
+    b = uniform(bearing, n, tries)
+    xy = docked_xy + torch.stack([-d * torch.cos(b), d * torch.sin(b)], dim=-1)
+    inside = ((xy >= room_min[:, None] + margin) & (xy <= room_max[:, None] - margin)).all(-1)
+    # first inside candidate, else the last one
+    first = torch.where(inside.any(1), inside.float().argmax(1), torch.full((n,), tries - 1, device=device))
+    xy = xy[torch.arange(n, device=device), first]
+    xy = torch.maximum(torch.minimum(xy, room_max - margin), room_min + margin)
+    to_station = docked_xy - xy
+    yaw = torch.atan2(to_station[:, 1], to_station[:, 0]) + uniform(heading, n)
+    return xy, wrap_angle(yaw)
+
+
+def place_clear_of(
+    candidates: torch.Tensor,
+    radius: torch.Tensor,
+    keep_out_points: torch.Tensor,
+    keep_out_radii: torch.Tensor,
+    segment: tuple[torch.Tensor, torch.Tensor] | None = None,
+    segment_clearance: float = 0.0,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Pick, per env, the first candidate position that keeps clear of everything.
+
+    candidates (N, M, 2); radius (N,) of the object placed; keep_out_points (N, K, 2) with radii
+    (N, K) (use radius < 0 for empty slots); segment: endpoints (N, 2) of a corridor that must stay
+    free by `segment_clearance` plus the object's radius. Returns (N, 2) positions, (N,) bool
+    found (positions of envs without a clear candidate are undefined) and (N,) chosen indices.
+    """
+    n, m, _ = candidates.shape
+    gap = torch.linalg.norm(candidates[:, :, None] - keep_out_points[:, None], dim=-1)
+    need = radius[:, None, None] + keep_out_radii[:, None]
+    ok = ((gap >= need) | (keep_out_radii[:, None] < 0)).all(-1)
+    if segment is not None:
+        a, b = segment
+        seg = point_segment_distance(candidates, a[:, None], b[:, None])
+        ok &= seg >= radius[:, None] + segment_clearance
+    found = ok.any(1)
+    first = ok.float().argmax(1)
+    return candidates[torch.arange(n, device=candidates.device), first], found, first

@@ -1,0 +1,178 @@
+"""The robot's sensors: the tilting RGB head camera and a 2D laser scanner.
+
+ManiSkill has no laser sensor and the GPU physics has no ray casts, so the scanner is a fan of
+one-pixel-high depth cameras (each under 180 degrees, as a pinhole camera must be) whose
+per-pixel distances are resampled to evenly spaced beams. It renders on both backends.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils.structs import Link, Pose
+
+HEAD_CAMERA_UID = "head_camera"
+LIDAR_UID_PREFIX = "lidar_"
+MAX_DEGREES_PER_LIDAR_CAMERA = 120.0  # pinhole distortion grows fast beyond this
+
+
+@dataclass(frozen=True)
+class HeadCameraSpec:
+    """The RGB camera on the head. `fov_deg` is horizontal, as camera datasheets give it."""
+
+    width: int = 128
+    height: int = 96
+    fov_deg: float = 60.0
+    near: float = 0.01
+    far: float = 20.0
+
+    def __post_init__(self):
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError(f"camera size must be positive, got {self.width}x{self.height}")
+        if not 0.0 < self.fov_deg < 170.0:
+            raise ValueError(f"camera_fov_deg must be in (0, 170), got {self.fov_deg}")
+
+    @property
+    def fovy(self) -> float:
+        """Vertical field of view in rad (what ManiSkill's CameraConfig takes)."""
+        half = math.radians(self.fov_deg) / 2
+        return 2 * math.atan(math.tan(half) * self.height / self.width)
+
+    @property
+    def focal_px(self) -> float:
+        return (self.width / 2) / math.tan(math.radians(self.fov_deg) / 2)
+
+    def config(self, mount: Link) -> CameraConfig:
+        return CameraConfig(
+            uid=HEAD_CAMERA_UID,
+            pose=Pose.create_from_pq([0, 0, 0], [1, 0, 0, 0]),
+            width=self.width,
+            height=self.height,
+            fov=self.fovy,
+            near=self.near,
+            far=self.far,
+            mount=mount,
+        )
+
+
+@dataclass(frozen=True)
+class LidarSpec:
+    """A planar laser scanner. Beam 0 points at -fov/2 (to the right), angles grow to the left,
+    as in a ROS LaserScan."""
+
+    beams: int = 90
+    fov_deg: float = 180.0
+    max_range: float = 8.0
+    min_range: float = 0.05
+
+    def __post_init__(self):
+        if self.beams < 2:
+            raise ValueError(f"lidar_beams must be >= 2, got {self.beams}")
+        if not 0.0 < self.fov_deg <= 360.0:
+            raise ValueError(f"lidar_fov_deg must be in (0, 360], got {self.fov_deg}")
+        if not 0.0 <= self.min_range < self.max_range:
+            raise ValueError(
+                f"lidar ranges need 0 <= min_range < max_range, got {self.min_range}, "
+                f"{self.max_range}"
+            )
+
+    @property
+    def num_cameras(self) -> int:
+        return math.ceil(self.fov_deg / MAX_DEGREES_PER_LIDAR_CAMERA - 1e-9)
+
+    @property
+    def camera_fov(self) -> float:
+        return math.radians(self.fov_deg) / self.num_cameras
+
+    @property
+    def pixels_per_camera(self) -> int:
+        # several pixels per beam so interpolation stays on the surface the beam hits
+        return max(64, 4 * math.ceil(self.beams / self.num_cameras))
+
+    @property
+    def focal_px(self) -> float:
+        return (self.pixels_per_camera / 2) / math.tan(self.camera_fov / 2)
+
+    def beam_angles(self) -> np.ndarray:
+        """(beams,) beam angles in rad in the laser frame (x forward, y left)."""
+        half = math.radians(self.fov_deg) / 2
+        if self.fov_deg >= 360.0:
+            return -math.pi + 2 * math.pi * np.arange(self.beams) / self.beams
+        return np.linspace(-half, half, self.beams)
+
+    def camera_yaws(self) -> np.ndarray:
+        half = math.radians(self.fov_deg) / 2
+        return -half + (np.arange(self.num_cameras) + 0.5) * self.camera_fov
+
+    def configs(self, mount: Link) -> list[CameraConfig]:
+        width = self.pixels_per_camera
+        intrinsic = np.array(
+            [[self.focal_px, 0.0, width / 2], [0.0, self.focal_px, 0.5], [0.0, 0.0, 1.0]]
+        )
+        return [
+            CameraConfig(
+                uid=f"{LIDAR_UID_PREFIX}{k}",
+                pose=Pose.create_from_pq([0, 0, 0], [math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)]),
+                width=width,
+                height=1,
+                intrinsic=intrinsic,
+                near=0.01,
+                far=self.max_range + 1.0,
+                mount=mount,
+            )
+            for k, yaw in enumerate(self.camera_yaws())
+        ]
+
+
+def beam_pixel_lookup(spec: LidarSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each beam: which camera, the pixel left of its ray and the interpolation weight.
+
+    Pixel u of a camera with yaw psi looks at angle psi - atan((u + 0.5 - W/2) / f): image x
+    points right, beam angles grow to the left.
+    """
+    angles = spec.beam_angles()
+    half = math.radians(spec.fov_deg) / 2
+    width = spec.pixels_per_camera
+    camera = np.floor((angles + half) / spec.camera_fov).astype(np.int64)
+    camera = np.clip(camera, 0, spec.num_cameras - 1)
+    local = angles - spec.camera_yaws()[camera]
+    u = width / 2 - spec.focal_px * np.tan(local) - 0.5  # continuous pixel-centre coordinate
+    u = np.clip(u, 0.0, width - 1.0)
+    pixel = np.minimum(np.floor(u).astype(np.int64), width - 2)
+    weight = u - pixel
+    return camera, pixel, weight
+
+
+def strip_ranges(position_mm: torch.Tensor) -> torch.Tensor:
+    """(..., W, 3) camera-frame hit points in millimetres -> (..., W) distances in metres.
+    A pixel that hit nothing reads 0."""
+    return torch.linalg.norm(position_mm.float(), dim=-1) / 1000.0
+
+
+def resample_beams(
+    pixel_ranges: torch.Tensor,
+    camera: torch.Tensor,
+    pixel: torch.Tensor,
+    weight: torch.Tensor,
+    min_range: float,
+    max_range: float,
+    edge_jump: float = 0.1,
+) -> torch.Tensor:
+    """(N, cameras, W) per-pixel distances -> (N, beams) laser ranges.
+
+    Interpolates between the two pixels around each beam, except across a depth edge (the two
+    differ by more than `edge_jump` m), where it takes the nearer pixel. No return or beyond
+    range reads `max_range`.
+    """
+    valid = (pixel_ranges >= min_range) & (pixel_ranges <= max_range)
+    pixel_ranges = torch.where(valid, pixel_ranges, torch.full_like(pixel_ranges, max_range))
+    left = pixel_ranges[:, camera, pixel]
+    right = pixel_ranges[:, camera, pixel + 1]
+    lerp = left + (right - left) * weight
+    nearest = torch.where(weight < 0.5, left, right)
+    ranges = torch.where((right - left).abs() <= edge_jump, lerp, nearest)
+    return ranges.clamp(min_range, max_range)
