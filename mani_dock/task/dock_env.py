@@ -90,6 +90,7 @@ class MobileDockEnv(BaseEnv):
     collision_force_threshold = 1.0  # N of contact force with anything but the docking face
     furniture_corridor_half_width = 1.1  # m kept free around the start-to-station line
     obstacle_lateral_offset = 0.2  # m, at most, of an obstacle's centre off that line
+    approach_lane_length = 1.0  # m in front of the docked pose kept free for the final approach
 
     def __init__(
         self,
@@ -204,8 +205,8 @@ class MobileDockEnv(BaseEnv):
         furniture = [[] for _ in range(self.num_furniture)]
         obstacles = [[] for _ in range(self.num_obstacles)]
         room_min, room_max = np.zeros((n, 2)), np.zeros((n, 2))
-        furniture_radius = np.zeros((n, self.num_furniture))
-        obstacle_radius = np.zeros((n, self.num_obstacles))
+        furniture_half = np.zeros((n, self.num_furniture, 2))
+        obstacle_half = np.zeros((n, self.num_obstacles, 2))
         for i in range(n):
             rng = self._batched_episode_rng[i]
             depth = rng.uniform(*self.room.depth)
@@ -220,12 +221,12 @@ class MobileDockEnv(BaseEnv):
                 build_pattern(self.scene, self.pattern_spec, self.station_spec.pattern_x, i, rng)
             )
             for k in range(self.num_furniture):
-                actor, furniture_radius[i, k] = build_furniture(
+                actor, furniture_half[i, k] = build_furniture(
                     self.scene, rng.choice(FURNITURE_KINDS), i, f"furniture_{k}", rng
                 )
                 furniture[k].append(actor)
             for k in range(self.num_obstacles):
-                actor, obstacle_radius[i, k] = build_furniture(
+                actor, obstacle_half[i, k] = build_furniture(
                     self.scene, rng.choice(OBSTACLE_KINDS), i, f"obstacle_{k}", rng
                 )
                 obstacles[k].append(actor)
@@ -237,8 +238,11 @@ class MobileDockEnv(BaseEnv):
         self.obstacles = [Actor.merge(o, name=f"obstacle_{k}") for k, o in enumerate(obstacles)]
         as_tensor = lambda a: torch.as_tensor(a, dtype=torch.float32, device=self.device)
         self.room_min, self.room_max = as_tensor(room_min), as_tensor(room_max)
-        self.furniture_radius = as_tensor(furniture_radius)
-        self.obstacle_radius = as_tensor(obstacle_radius)
+        # footprints: half sizes in each piece's frame, and the circle around them for placement
+        self.furniture_half, self.obstacle_half = as_tensor(furniture_half), as_tensor(obstacle_half)
+        self.furniture_radius = torch.linalg.norm(self.furniture_half, dim=-1)
+        self.obstacle_radius = torch.linalg.norm(self.obstacle_half, dim=-1)
+        self.obstacles_placed = torch.zeros(n, dtype=torch.int32, device=self.device)
         st = self.station_spec
         self.dock_xy = torch.tensor([st.dock_x, 0.0], device=self.device)
         self.docked_base_xy = self.dock_xy - torch.tensor([Giraff.base_radius, 0.0], device=self.device)
@@ -276,10 +280,15 @@ class MobileDockEnv(BaseEnv):
             self.agent.robot.set_qpos(torch.stack([start_xy[:, 0], start_xy[:, 1], start_yaw, tilt], 1))
             self.agent.robot.set_qvel(torch.zeros(b, 4))
 
-            # keep-out circles: start, docked pose, station; then each object placed
-            keep_xy = [start_xy, self.docked_base_xy.expand(b, 2), torch.zeros(b, 2)]
-            keep_r = [torch.full((b,), r + 0.15), torch.full((b,), r + 0.15), torch.full((b,), 0.5)]
+            # keep-out circles: the start, the station, the lane of the final straight approach;
+            # then each object placed
             docked = self.docked_base_xy.expand(b, 2)
+            keep_xy = [start_xy, torch.zeros(b, 2)]
+            keep_r = [torch.full((b,), r + 0.15), torch.full((b,), 0.5)]
+            for back in np.linspace(0.0, self.approach_lane_length, 5):
+                keep_xy.append(docked - torch.tensor([back, 0.0]))
+                keep_r.append(torch.full((b,), r + 0.1))
+            placed = torch.zeros(b, dtype=torch.int32)
             for k, obstacle in enumerate(self.obstacles):
                 radius = self.obstacle_radius[env_idx, k]
                 # spread along the path: obstacle k in the k-th slice of [0.25, 0.75]
@@ -293,8 +302,11 @@ class MobileDockEnv(BaseEnv):
                     candidates, radius, torch.stack(keep_xy, 1), torch.stack(keep_r, 1) + 0.05
                 )
                 self._place(obstacle, xy, torch.rand(b) * 2 * math.pi, found)
+                placed += found.int()
                 keep_xy.append(xy)
                 keep_r.append(torch.where(found, radius, -torch.ones(b)))
+            # a short start leaves no room for some obstacles: say how many were placed
+            self.obstacles_placed[env_idx] = placed
             for k, piece in enumerate(self.furniture):
                 radius = self.furniture_radius[env_idx, k]
                 xy, yaw = self._furniture_candidates(room_min, room_max, radius, 32)

@@ -178,9 +178,11 @@ FURNITURE_KINDS = ("sofa", "table", "chair", "shelf", "plant", "cabinet", "armch
 OBSTACLE_KINDS = ("chair", "plant", "stool", "box")
 
 
-def build_furniture(scene: ManiSkillScene, kind: str, env_i: int, name: str, rng) -> tuple[Actor, float]:
+def build_furniture(
+    scene: ManiSkillScene, kind: str, env_i: int, name: str, rng
+) -> tuple[Actor, tuple[float, float]]:
     """One piece of furniture as a kinematic actor (moved each episode). Returns the actor and
-    its footprint radius (half diagonal) for placement."""
+    the half sizes (x, y) of its footprint in its own frame."""
     b = scene.create_actor_builder()
     colour = random_colour(rng, sat=(0.1, 0.7), val=(0.2, 0.9))
     second = random_colour(rng, sat=(0.0, 0.5), val=(0.1, 0.8))
@@ -245,4 +247,4 @@ def build_furniture(scene: ManiSkillScene, kind: str, env_i: int, name: str, rng
         raise ValueError(f"unknown furniture kind {kind!r}; choose from {FURNITURE_KINDS + ('box',)}")
     b.set_scene_idxs([env_i])
     b.set_initial_pose(sapien.Pose(p=[0, 0, PARK_Z]))
-    return b.build_kinematic(name=f"{name}_{env_i}"), float(np.hypot(hx, hy))
+    return b.build_kinematic(name=f"{name}_{env_i}"), (float(hx), float(hy))
