@@ -53,8 +53,16 @@ class DockingExpert:
         inflate = Giraff.base_radius + self.clearance
         grid.add_walls(room_min, room_max, inflate)
         st = env.station_spec
-        grid.add_box((-st.depth / 2, 0.0), 0.0, (st.depth / 2 + st.face_thickness, st.width / 2 + 0.02), inflate)
-        for actors, halves in ((env.furniture, env.furniture_half), (env.obstacles, env.obstacle_half)):
+        grid.add_box(
+            (-st.depth / 2, 0.0),
+            0.0,
+            (st.depth / 2 + st.face_thickness, st.width / 2 + 0.02),
+            inflate,
+        )
+        for actors, halves in (
+            (env.furniture, env.furniture_half),
+            (env.obstacles, env.obstacle_half),
+        ):
             for k, actor in enumerate(actors):
                 p = actor.pose.p[0].cpu().numpy()
                 if p[2] < -1:  # parked under the floor
@@ -82,7 +90,10 @@ class DockingExpert:
         d_tilt = self._tilt_action(x, y, yaw, tilt)
         if self.phase == "drive":
             # drop waypoints already reached, aim at the first one beyond the lookahead
-            while len(self.path) > 1 and math.hypot(self.path[0][0] - x, self.path[0][1] - y) < self.lookahead:
+            while (
+                len(self.path) > 1
+                and math.hypot(self.path[0][0] - x, self.path[0][1] - y) < self.lookahead
+            ):
                 self.path.pop(0)
             target = self.path[0]
             dist = math.hypot(target[0] - x, target[1] - y)
@@ -93,17 +104,25 @@ class DockingExpert:
             v = self.cruise_speed * max(0.0, math.cos(err)) ** 4 if abs(err) < 0.8 else 0.0
             if len(self.path) == 1:
                 v = min(v, 1.5 * dist)
-            return np.array([v, np.clip(2.5 * err, -Giraff.max_yaw_rate, Giraff.max_yaw_rate), d_tilt], np.float32)
+            return np.array(
+                [v, np.clip(2.5 * err, -Giraff.max_yaw_rate, Giraff.max_yaw_rate), d_tilt],
+                np.float32,
+            )
         if self.phase == "align":
             err = _wrap(self.env.docking_heading - yaw)
             if abs(err) < 0.03:
                 self.phase = "approach"
                 return self.act()
-            return np.array([0.0, np.clip(2.5 * err, -Giraff.max_yaw_rate, Giraff.max_yaw_rate), d_tilt], np.float32)
+            return np.array(
+                [0.0, np.clip(2.5 * err, -Giraff.max_yaw_rate, Giraff.max_yaw_rate), d_tilt],
+                np.float32,
+            )
         # approach: steer onto the station's centre line y = 0 while driving in
         distance_left = float(self.env.docked_base_xy[0]) - x
         heading_wanted = math.atan(-2.5 * y)
-        omega = np.clip(3.0 * _wrap(heading_wanted - yaw), -Giraff.max_yaw_rate, Giraff.max_yaw_rate)
+        omega = np.clip(
+            3.0 * _wrap(heading_wanted - yaw), -Giraff.max_yaw_rate, Giraff.max_yaw_rate
+        )
         v = self.approach_speed if distance_left > 0.15 else 0.1
         return np.array([v, omega, d_tilt], np.float32)
 
@@ -129,7 +148,11 @@ def run_episode(env: gym.Env, expert: DockingExpert, seed: int) -> dict:
     start = u.agent.base_pose_2d[0]
     distance0 = float(torch.linalg.norm(start[:2] - u.docked_base_xy))
     result = dict(
-        seed=seed, success=False, collision=False, steps=0, initial_distance=distance0,
+        seed=seed,
+        success=False,
+        collision=False,
+        steps=0,
+        initial_distance=distance0,
         obstacles_placed=int(u.obstacles_placed[0]),
     )
     while True:
@@ -158,7 +181,8 @@ def main(args: Args) -> dict:
         rate = sum(x["success"] for x in results) / len(results)
         print(
             f"episode {i + 1}/{args.episodes} seed={r['seed']} success={r['success']} "
-            f"collision={r['collision']} time={r['time_s']:.1f}s start={r['initial_distance']:.2f}m "
+            f"collision={r['collision']} time={r['time_s']:.1f}s "
+            f"start={r['initial_distance']:.2f}m "
             f"| success rate {rate:.3f} | {time.time() - t0:.0f}s elapsed",
             flush=True,
         )

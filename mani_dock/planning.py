@@ -36,7 +36,9 @@ class OccupancyGrid:
         return min(max(row, 0), rows - 1), min(max(col, 0), cols - 1)
 
     def to_world(self, cell) -> np.ndarray:
-        return np.array([self.origin[0] + cell[1] * self.resolution, self.origin[1] + cell[0] * self.resolution])
+        return np.array(
+            [self.origin[0] + cell[1] * self.resolution, self.origin[1] + cell[0] * self.resolution]
+        )
 
     def add_box(self, centre, yaw: float, half_size, inflate: float) -> None:
         """Mark an oriented rectangle, grown by `inflate` (a rounded Minkowski sum)."""
@@ -58,8 +60,16 @@ def astar(grid: OccupancyGrid, start_xy, goal_xy) -> list[np.ndarray] | None:
     inside an occupied cell is allowed (the robot may begin close to something)."""
     start, goal = grid.to_cell(start_xy), grid.to_cell(goal_xy)
     rows, cols = grid.occupied.shape
-    moves = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
-             (-1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (1, -1, math.sqrt(2)), (1, 1, math.sqrt(2))]
+    moves = [
+        (-1, 0, 1.0),
+        (1, 0, 1.0),
+        (0, -1, 1.0),
+        (0, 1, 1.0),
+        (-1, -1, math.sqrt(2)),
+        (-1, 1, math.sqrt(2)),
+        (1, -1, math.sqrt(2)),
+        (1, 1, math.sqrt(2)),
+    ]
     h = lambda cell: math.hypot(cell[0] - goal[0], cell[1] - goal[1])
     best = {start: 0.0}
     parent: dict[tuple[int, int], tuple[int, int]] = {}

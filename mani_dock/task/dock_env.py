@@ -239,13 +239,18 @@ class MobileDockEnv(BaseEnv):
         as_tensor = lambda a: torch.as_tensor(a, dtype=torch.float32, device=self.device)
         self.room_min, self.room_max = as_tensor(room_min), as_tensor(room_max)
         # footprints: half sizes in each piece's frame, and the circle around them for placement
-        self.furniture_half, self.obstacle_half = as_tensor(furniture_half), as_tensor(obstacle_half)
+        self.furniture_half, self.obstacle_half = (
+            as_tensor(furniture_half),
+            as_tensor(obstacle_half),
+        )
         self.furniture_radius = torch.linalg.norm(self.furniture_half, dim=-1)
         self.obstacle_radius = torch.linalg.norm(self.obstacle_half, dim=-1)
         self.obstacles_placed = torch.zeros(n, dtype=torch.int32, device=self.device)
         st = self.station_spec
         self.dock_xy = torch.tensor([st.dock_x, 0.0], device=self.device)
-        self.docked_base_xy = self.dock_xy - torch.tensor([Giraff.base_radius, 0.0], device=self.device)
+        self.docked_base_xy = self.dock_xy - torch.tensor(
+            [Giraff.base_radius, 0.0], device=self.device
+        )
 
     def _load_lighting(self, options: dict):
         ambient = self._batched_episode_rng[0].uniform(0.15, 0.45)
@@ -272,12 +277,19 @@ class MobileDockEnv(BaseEnv):
             room_min, room_max = self.room_min[env_idx], self.room_max[env_idx]
             r = Giraff.base_radius
             start_xy, start_yaw = geometry.sample_start_poses(
-                self.docked_base_xy, room_min, room_max, self.start_distance,
-                self.start_bearing, self.start_heading, margin=r + 0.15,
+                self.docked_base_xy,
+                room_min,
+                room_max,
+                self.start_distance,
+                self.start_bearing,
+                self.start_heading,
+                margin=r + 0.15,
             )
             lo, hi = self.start_tilt
             tilt = lo + (hi - lo) * torch.rand(b)
-            self.agent.robot.set_qpos(torch.stack([start_xy[:, 0], start_xy[:, 1], start_yaw, tilt], 1))
+            self.agent.robot.set_qpos(
+                torch.stack([start_xy[:, 0], start_xy[:, 1], start_yaw, tilt], 1)
+            )
             self.agent.robot.set_qvel(torch.zeros(b, 4))
 
             # keep-out circles: the start, the station, the lane of the final straight approach;
@@ -295,9 +307,15 @@ class MobileDockEnv(BaseEnv):
                 t0 = 0.25 + 0.5 * k / len(self.obstacles)
                 t = t0 + 0.5 / len(self.obstacles) * torch.rand(b, 8)
                 path = docked - start_xy
-                normal = torch.stack([-path[:, 1], path[:, 0]], 1) / torch.linalg.norm(path, dim=1, keepdim=True)
+                normal = torch.stack([-path[:, 1], path[:, 0]], 1) / torch.linalg.norm(
+                    path, dim=1, keepdim=True
+                )
                 side = self.obstacle_lateral_offset * (2 * torch.rand(b, 8) - 1)
-                candidates = start_xy[:, None] + t[..., None] * path[:, None] + side[..., None] * normal[:, None]
+                candidates = (
+                    start_xy[:, None]
+                    + t[..., None] * path[:, None]
+                    + side[..., None] * normal[:, None]
+                )
                 xy, found, _ = geometry.place_clear_of(
                     candidates, radius, torch.stack(keep_xy, 1), torch.stack(keep_r, 1) + 0.05
                 )
@@ -311,8 +329,12 @@ class MobileDockEnv(BaseEnv):
                 radius = self.furniture_radius[env_idx, k]
                 xy, yaw = self._furniture_candidates(room_min, room_max, radius, 32)
                 chosen, found, first = geometry.place_clear_of(
-                    xy, radius, torch.stack(keep_xy, 1), torch.stack(keep_r, 1) + 0.05,
-                    segment=(start_xy, docked), segment_clearance=self.furniture_corridor_half_width,
+                    xy,
+                    radius,
+                    torch.stack(keep_xy, 1),
+                    torch.stack(keep_r, 1) + 0.05,
+                    segment=(start_xy, docked),
+                    segment_clearance=self.furniture_corridor_half_width,
                 )
                 self._place(piece, chosen, yaw[torch.arange(b), first], found)
                 keep_xy.append(chosen)
@@ -321,7 +343,10 @@ class MobileDockEnv(BaseEnv):
     def _furniture_candidates(self, room_min, room_max, radius, m: int):
         """Candidate poses: half against a wall, back to it; half anywhere, any yaw."""
         b = radius.shape[0]
-        lo, hi = room_min[:, None] + radius[:, None, None], room_max[:, None] - radius[:, None, None]
+        lo, hi = (
+            room_min[:, None] + radius[:, None, None],
+            room_max[:, None] - radius[:, None, None],
+        )
         xy = lo + (hi - lo) * torch.rand(b, m, 2)
         yaw = torch.rand(b, m) * 2 * math.pi
         wall = torch.randint(0, 4, (b, m))
@@ -332,7 +357,9 @@ class MobileDockEnv(BaseEnv):
         wall_yaw = torch.tensor([math.pi, -math.pi / 2, math.pi / 2, 0.0])[wall]
         use_x = against & ((wall == 0) | (wall == 3))
         use_y = against & ((wall == 1) | (wall == 2))
-        xy = torch.stack([torch.where(use_x, snap_x, xy[..., 0]), torch.where(use_y, snap_y, xy[..., 1])], -1)
+        xy = torch.stack(
+            [torch.where(use_x, snap_x, xy[..., 0]), torch.where(use_y, snap_y, xy[..., 1])], -1
+        )
         return xy, torch.where(against, wall_yaw, yaw)
 
     def _place(self, actor: Actor, xy: torch.Tensor, yaw: torch.Tensor, found: torch.Tensor):
@@ -344,7 +371,9 @@ class MobileDockEnv(BaseEnv):
     def evaluate(self) -> dict[str, torch.Tensor]:
         pose2d = self.agent.base_pose_2d
         contacts_xy = self.agent.charging_contacts_link.pose.p[:, :2]
-        distance, heading = geometry.dock_errors(contacts_xy, pose2d[:, 2], self.dock_xy, self.docking_heading)
+        distance, heading = geometry.dock_errors(
+            contacts_xy, pose2d[:, 2], self.dock_xy, self.docking_heading
+        )
         link_forces = self.agent.robot.get_net_contact_forces(self.agent.body_link_names)
         dock_push = self.scene.get_pairwise_contact_forces(self.agent.base_link, self.dock_face)
         other_force = torch.linalg.norm(link_forces.sum(1) - dock_push, dim=-1)
@@ -363,10 +392,15 @@ class MobileDockEnv(BaseEnv):
         return [s for uid, s in self._sensors.items() if uid.startswith(LIDAR_UID_PREFIX)]
 
     def _read_lidar(self) -> torch.Tensor:
-        strips = [s.get_obs(rgb=False, depth=False, segmentation=False, position=True)["position"] for s in self._lidar_sensors()]
+        strips = [
+            s.get_obs(rgb=False, depth=False, segmentation=False, position=True)["position"]
+            for s in self._lidar_sensors()
+        ]
         # each strip: (N, 1, W, 3) int16 millimetres in the camera's OpenGL frame
         pixel_ranges = torch.stack([strip_ranges(s[:, 0]) for s in strips], 1)
-        camera, pixel, weight = (torch.as_tensor(a, device=pixel_ranges.device) for a in self._beam_lookup)
+        camera, pixel, weight = (
+            torch.as_tensor(a, device=pixel_ranges.device) for a in self._beam_lookup
+        )
         return resample_beams(
             pixel_ranges, camera, pixel, weight.float(), self.lidar.min_range, self.lidar.max_range
         ).to(self.device)
@@ -381,11 +415,19 @@ class MobileDockEnv(BaseEnv):
         visual = self.obs_mode_struct.visual
         head = self._sensors[HEAD_CAMERA_UID]
         if self.obs_mode in ("state", "state_dict"):
-            data = head.get_obs(position=False, segmentation=False, apply_texture_transforms=apply_texture_transforms)
+            data = head.get_obs(
+                position=False,
+                segmentation=False,
+                apply_texture_transforms=apply_texture_transforms,
+            )
         else:
             data = head.get_obs(
-                rgb=visual.rgb, depth=visual.depth, position=visual.position,
-                segmentation=visual.segmentation, normal=visual.normal, albedo=visual.albedo,
+                rgb=visual.rgb,
+                depth=visual.depth,
+                position=visual.position,
+                segmentation=visual.segmentation,
+                normal=visual.normal,
+                albedo=visual.albedo,
                 apply_texture_transforms=apply_texture_transforms,
             )
         if self.backend.render_device.is_cuda():
@@ -419,8 +461,12 @@ class MobileDockEnv(BaseEnv):
             pose2d = self.agent.base_pose_2d
             heading = geometry.wrap_angle(self.docking_heading - pose2d[:, 2])
             extra["dock_pose"] = torch.cat(
-                [geometry.world_to_robot(self.dock_xy.expand(self.num_envs, 2), pose2d),
-                 torch.cos(heading)[:, None], torch.sin(heading)[:, None]], 1,
+                [
+                    geometry.world_to_robot(self.dock_xy.expand(self.num_envs, 2), pose2d),
+                    torch.cos(heading)[:, None],
+                    torch.sin(heading)[:, None],
+                ],
+                1,
             )
         return extra
 
@@ -432,10 +478,16 @@ class MobileDockEnv(BaseEnv):
     def task_config(self) -> dict:
         """The task's settings, for logs and checkpoints."""
         return dict(
-            obstacles=self.num_obstacles, furniture=self.num_furniture,
-            start_distance=self.start_distance, start_bearing=self.start_bearing,
-            start_heading=self.start_heading, start_tilt=self.start_tilt,
-            success_distance=self.success_distance, success_heading=self.success_heading,
-            head_camera=asdict(self.head_camera), lidar=asdict(self.lidar),
-            pattern=asdict(self.pattern_spec), station=asdict(self.station_spec),
+            obstacles=self.num_obstacles,
+            furniture=self.num_furniture,
+            start_distance=self.start_distance,
+            start_bearing=self.start_bearing,
+            start_heading=self.start_heading,
+            start_tilt=self.start_tilt,
+            success_distance=self.success_distance,
+            success_heading=self.success_heading,
+            head_camera=asdict(self.head_camera),
+            lidar=asdict(self.lidar),
+            pattern=asdict(self.pattern_spec),
+            station=asdict(self.station_spec),
         )

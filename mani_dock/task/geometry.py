@@ -71,7 +71,9 @@ def sample_start_poses(
     xy = docked_xy + torch.stack([-d * torch.cos(b), d * torch.sin(b)], dim=-1)
     inside = ((xy >= room_min[:, None] + margin) & (xy <= room_max[:, None] - margin)).all(-1)
     # first inside candidate, else the last one
-    first = torch.where(inside.any(1), inside.float().argmax(1), torch.full((n,), tries - 1, device=device))
+    first = torch.where(
+        inside.any(1), inside.float().argmax(1), torch.full((n,), tries - 1, device=device)
+    )
     xy = xy[torch.arange(n, device=device), first]
     xy = torch.maximum(torch.minimum(xy, room_max - margin), room_min + margin)
     to_station = docked_xy - xy

@@ -137,17 +137,26 @@ def build_station(
 
     face = scene.create_actor_builder()
     face_half = [station.face_thickness / 2, station.face_width / 2, station.base_height / 2 - 0.01]
-    face_pose = sapien.Pose(p=[station.dock_x + station.face_thickness / 2, 0, station.base_height / 2])
+    face_pose = sapien.Pose(
+        p=[station.dock_x + station.face_thickness / 2, 0, station.base_height / 2]
+    )
     face.add_box_collision(pose=face_pose, half_size=face_half)
-    face.add_box_visual(pose=face_pose, half_size=face_half, material=_material([0.7, 0.45, 0.2, 1]))
+    face.add_box_visual(
+        pose=face_pose, half_size=face_half, material=_material([0.7, 0.45, 0.2, 1])
+    )
     face.set_scene_idxs([env_i])
     face.set_initial_pose(sapien.Pose())
     return body_actor, face.build_static(name=f"dock_face_{env_i}")
 
 
 def build_pattern(
-    scene: ManiSkillScene, pattern: PatternSpec, x_front: float, env_i: int, rng,
-    name: str = "pattern", pose: sapien.Pose | None = None,
+    scene: ManiSkillScene,
+    pattern: PatternSpec,
+    x_front: float,
+    env_i: int,
+    rng,
+    name: str = "pattern",
+    pose: sapien.Pose | None = None,
 ) -> Actor:
     """The pattern as one visual-only actor (board + three discs), facing -x, its board's front
     surface at x = `x_front`. One actor gives one segmentation id for the whole pattern."""
@@ -197,7 +206,9 @@ def build_furniture(
         # an upright cylinder (SAPIEN cylinders lie along x)
         pose = sapien.Pose(p=pos, q=[0.7071068, 0, 0.7071068, 0])
         b.add_cylinder_collision(pose=pose, radius=radius, half_length=height / 2)
-        b.add_cylinder_visual(pose=pose, radius=radius, half_length=height / 2, material=_material(c))
+        b.add_cylinder_visual(
+            pose=pose, radius=radius, half_length=height / 2, material=_material(c)
+        )
 
     if kind == "sofa":
         hx, hy = rng.uniform(0.4, 0.5), rng.uniform(0.8, 1.1)
@@ -210,14 +221,20 @@ def build_furniture(
         box([hx, hy, 0.02], [0, 0, h - 0.02])
         for sx in (-1, 1):
             for sy in (-1, 1):
-                box([0.025, 0.025, (h - 0.04) / 2], [sx * (hx - 0.05), sy * (hy - 0.05), (h - 0.04) / 2], c=second)
+                box(
+                    [0.025, 0.025, (h - 0.04) / 2],
+                    [sx * (hx - 0.05), sy * (hy - 0.05), (h - 0.04) / 2],
+                    c=second,
+                )
     elif kind in ("chair", "stool"):
         hx = hy = rng.uniform(0.2, 0.26)
         seat = rng.uniform(0.42, 0.48)
         box([hx, hy, 0.025], [0, 0, seat])
         for sx in (-1, 1):
             for sy in (-1, 1):
-                box([0.02, 0.02, seat / 2], [sx * (hx - 0.03), sy * (hy - 0.03), seat / 2], c=second)
+                box(
+                    [0.02, 0.02, seat / 2], [sx * (hx - 0.03), sy * (hy - 0.03), seat / 2], c=second
+                )
         if kind == "chair":
             box([0.02, hy, 0.22], [hx - 0.02, 0, seat + 0.24])
     elif kind == "shelf":
@@ -230,7 +247,8 @@ def build_furniture(
         hx = hy = r
         post(r, 0.35, [0, 0, 0.175], c=second)
         b.add_sphere_visual(
-            pose=sapien.Pose(p=[0, 0, 0.35 + r * 1.3]), radius=r * 1.5,
+            pose=sapien.Pose(p=[0, 0, 0.35 + r * 1.3]),
+            radius=r * 1.5,
             material=_material(random_colour(rng, hue=(0.22, 0.4), sat=(0.5, 0.9), val=(0.2, 0.6))),
         )
     elif kind == "cabinet":
@@ -244,7 +262,9 @@ def build_furniture(
         hx, hy, h = rng.uniform(0.12, 0.25), rng.uniform(0.12, 0.25), rng.uniform(0.3, 0.7)
         box([hx, hy, h / 2], [0, 0, h / 2])
     else:
-        raise ValueError(f"unknown furniture kind {kind!r}; choose from {FURNITURE_KINDS + ('box',)}")
+        raise ValueError(
+            f"unknown furniture kind {kind!r}; choose from {FURNITURE_KINDS + ('box',)}"
+        )
     b.set_scene_idxs([env_i])
     b.set_initial_pose(sapien.Pose(p=[0, 0, PARK_Z]))
     return b.build_kinematic(name=f"{name}_{env_i}"), (float(hx), float(hy))

@@ -1,0 +1,226 @@
+"""ManiSkill's own env-test patterns, applied to MobileDock-v1, plus the task's physics."""
+
+import math
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
+
+from mani_dock.task.actions import DiscreteDockActions
+from mani_dock.task.dock_env import MAX_EPISODE_STEPS
+
+OBS_MODES = ["state", "state_dict", "rgb", "rgb+depth+segmentation", "sensor_data", "none"]
+
+
+def _docked_qpos(env, dx=0.0, dy=0.0, yaw=0.0, tilt=0.5):
+    x, y = env.docked_base_xy.tolist()
+    return torch.tensor([[x + dx, y + dy, yaw, tilt]])
+
+
+@pytest.mark.parametrize("obs_mode", OBS_MODES)
+def test_obs_modes_with_and_without_cpu_wrapper(obs_mode):
+    env = gym.make("MobileDock-v1", obs_mode=obs_mode, furniture=2, obstacles=1)
+    obs, info = env.reset(seed=0)
+    for _ in range(2):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert reward.shape == (1,) and terminated.dtype == torch.bool
+    for key in ("success", "fail", "dock_distance", "dock_heading_error"):
+        assert key in info
+    if obs_mode == "state":
+        assert obs.shape == (1, env.observation_space.shape[1]) and obs.dtype == torch.float32
+    elif obs_mode == "state_dict":
+        assert obs["extra"]["lidar"].shape == (1, 90)
+        assert obs["extra"]["dock_pose"].shape == (1, 4)
+    elif obs_mode.startswith("rgb"):
+        cam = obs["sensor_data"]["head_camera"]
+        assert list(obs["sensor_data"]) == ["head_camera"]  # the lidar strips are not images
+        assert cam["rgb"].shape == (1, 96, 128, 3) and cam["rgb"].dtype == torch.uint8
+        assert (
+            obs["extra"]["lidar"].shape == (1, 90) and obs["extra"]["lidar"].dtype == torch.float32
+        )
+        assert "dock_pose" not in obs["extra"]  # privileged goal only in state modes
+        if "depth" in obs_mode:
+            assert cam["depth"].shape == (1, 96, 128, 1)
+            assert cam["segmentation"].shape == (1, 96, 128, 1)
+    cpu = CPUGymWrapper(env)
+    obs, _ = cpu.reset(seed=1)
+    obs, reward, terminated, truncated, info = cpu.step(cpu.action_space.sample())
+    assert isinstance(reward, float) and isinstance(terminated, bool)
+    if obs_mode == "state":
+        assert isinstance(obs, np.ndarray) and obs.ndim == 1
+    env.close()
+
+
+def test_seeded_reset_is_reproducible(rgb_env):
+    obs_a, _ = rgb_env.reset(seed=7)
+    state_a = rgb_env.unwrapped.get_state()
+    rgb_env.reset(seed=8)
+    obs_b, _ = rgb_env.reset(seed=7)
+    assert torch.equal(rgb_env.unwrapped.get_state(), state_a)
+    assert torch.equal(
+        obs_a["sensor_data"]["head_camera"]["rgb"], obs_b["sensor_data"]["head_camera"]["rgb"]
+    )
+    assert torch.allclose(obs_a["extra"]["lidar"], obs_b["extra"]["lidar"])
+    obs_c, _ = rgb_env.reset(seed=9)
+    assert not torch.equal(
+        obs_a["sensor_data"]["head_camera"]["rgb"], obs_c["sensor_data"]["head_camera"]["rgb"]
+    )
+
+
+def test_nan_action_raises(state_env):
+    state_env.reset(seed=0)
+    with pytest.raises(ValueError):
+        state_env.step(np.array([np.nan, 0.0, 0.0], np.float32))
+
+
+def test_state_dict_round_trip(state_env):
+    u = state_env.unwrapped
+    state_env.reset(seed=3)
+    for _ in range(3):
+        state_env.step(np.array([0.3, 0.5, 0.05], np.float32))
+    saved = u.get_state_dict()
+    qpos = u.agent.robot.get_qpos().clone()
+    for _ in range(5):
+        state_env.step(np.array([0.5, -1.0, -0.1], np.float32))
+    assert not torch.allclose(u.agent.robot.get_qpos(), qpos)
+    u.set_state_dict(saved)
+    assert torch.allclose(u.agent.robot.get_qpos(), qpos, atol=1e-5)
+
+
+def test_async_vector_env_of_two_cpu_envs():
+    envs = gym.vector.AsyncVectorEnv(
+        # the module prefix imports mani_dock inside each worker process
+        [lambda: CPUGymWrapper(gym.make("mani_dock:MobileDock-v1", obs_mode="state", furniture=1))]
+        * 2,
+        context="forkserver",
+    )
+    try:
+        obs, _ = envs.reset(seed=[0, 1])
+        assert obs.shape[0] == 2 and not np.allclose(obs[0], obs[1])
+        obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
+        assert reward.shape == (2,)
+    finally:
+        envs.close()
+
+
+def test_time_limit():
+    assert gym.spec("MobileDock-v1").max_episode_steps == MAX_EPISODE_STEPS == 1000
+    env = gym.make("MobileDock-v1", obs_mode="state", furniture=0, max_episode_steps=5)
+    env.reset(seed=0)
+    for _ in range(5):
+        _, _, terminated, truncated, _ = env.step(np.zeros(3, np.float32))
+    assert bool(truncated) and not bool(terminated)
+    env.close()
+
+
+def test_lidar_matches_a_wall_at_known_distance_and_angle(state_env):
+    """Face the station's wall (x = 0) from 2 m at 20 degrees; beams that hit the open wall read
+    its distance along the beam."""
+    u = state_env.unwrapped
+    state_env.reset(seed=0)
+    yaw = math.radians(20)
+    x, y = -2.0, u.room_min[0, 1].item() + 2.0  # clear of the station, well inside the room
+    u.agent.robot.set_qpos(torch.tensor([[x, y, yaw, 0.3]]))
+    ranges = u.lidar_ranges()[0].numpy()
+    laser_x = x + 0.255 * math.cos(yaw)
+    laser_y = y + 0.255 * math.sin(yaw)
+    angles = yaw + u.lidar.beam_angles()
+    expected = -laser_x / np.cos(angles)
+    hit_y = laser_y + np.tan(angles) * -laser_x
+    use = (
+        (np.abs(angles) < math.radians(60))
+        & (hit_y < -0.4)
+        & (hit_y > u.room_min[0, 1].item() + 0.1)
+    )
+    assert use.sum() > 10
+    assert np.abs(ranges[use] - expected[use]).max() < 0.02
+    assert (ranges <= u.lidar.max_range).all() and (ranges > 0).all()
+
+
+def test_success_at_dock_pose_and_sparse_reward(state_env):
+    u = state_env.unwrapped
+    state_env.reset(seed=0)
+    u.agent.robot.set_qpos(_docked_qpos(u, dx=-0.01))
+    u.agent.controller.reset()
+    _, reward, terminated, _, info = state_env.step(np.array([0.05, 0.0, 0.0], np.float32))
+    assert bool(info["success"]) and not bool(info["fail"]) and bool(terminated)
+    assert float(reward) == 1.0
+    # squint by 20 degrees: no longer docked
+    u.agent.robot.set_qpos(_docked_qpos(u, dx=-0.05, yaw=math.radians(20)))
+    u.agent.controller.reset()
+    _, reward, _, _, info = state_env.step(np.zeros(3, np.float32))
+    assert not bool(info["success"]) and float(reward) == 0.0
+
+
+def test_driving_into_furniture_fails():
+    env = gym.make("MobileDock-v1", obs_mode="state", furniture=1)
+    u = env.unwrapped
+    env.reset(seed=0)
+    piece = u.furniture[0]
+    # put the piece 1 m ahead of the robot, then drive into it
+    x, y, yaw = u.agent.base_pose_2d[0].tolist()
+    ahead = torch.tensor([[x + math.cos(yaw), y + math.sin(yaw), 0.0]])
+    from mani_skill.utils.structs import Pose
+
+    piece.set_pose(Pose.create_from_pq(ahead, torch.tensor([[1.0, 0, 0, 0]])))
+    failed = False
+    for _ in range(40):
+        _, _, terminated, _, info = env.step(np.array([0.5, 0.0, 0.0], np.float32))
+        if bool(terminated):
+            failed = bool(info["fail"])
+            break
+    assert failed and not bool(info["success"])
+    env.close()
+
+
+def test_human_render_camera(rgb_env):
+    rgb_env.reset(seed=0)
+    frame = rgb_env.render()
+    assert frame.shape == (1, 384, 512, 3) and frame.dtype == torch.uint8
+    assert frame.float().std() > 5  # not a blank image
+
+
+def test_discrete_actions(state_env):
+    env = DiscreteDockActions(state_env)
+    assert env.action_space == gym.spaces.MultiDiscrete([3, 3, 3])
+    env.reset(seed=0)
+    p0 = env.unwrapped.agent.base_pose_2d.clone()
+    for _ in range(5):
+        env.step(np.array([1, 0, 0]))
+    moved = env.unwrapped.agent.base_pose_2d - p0
+    assert 0.1 < torch.linalg.norm(moved[0, :2]) < 0.16 and abs(moved[0, 2]) < 1e-3
+    with pytest.raises(ValueError, match="branch"):
+        env.step(np.array([3, 0, 0]))
+
+
+def test_gym_make_with_module_prefix_needs_no_import():
+    code = (
+        "import gymnasium as gym; e = gym.make('mani_dock:MobileDock-v1', obs_mode='state'); "
+        "print(e.unwrapped.agent.uid)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().endswith("giraff")
+
+
+@pytest.mark.parametrize(
+    "kwargs,word",
+    [
+        (dict(colour="red"), "colour"),
+        (dict(start_distance=(3.0, 1.0)), "start_distance"),
+        (dict(room_width=(-5.0, 6.0)), "room_width"),
+        (dict(camera_width=-1), "camera size"),
+        (dict(pattern=dict(circle_radius=-0.1)), "circle_radius"),
+        (dict(robot_uids="fetch"), "robot_uids"),
+        (dict(control_mode="pd_ee_delta_pose"), "control_mode"),
+        (dict(obstacles=-1), "obstacles"),
+        (dict(lidar_beams=1), "lidar_beams"),
+    ],
+)
+def test_bad_input_names_the_parameter(kwargs, word):
+    with pytest.raises((ValueError, TypeError), match=word):
+        gym.make("MobileDock-v1", obs_mode="state", **kwargs)
