@@ -191,7 +191,7 @@ class MobileDockEnv(BaseEnv):
 
     @property
     def _default_human_render_camera_configs(self):
-        pose = sapien_utils.look_at(eye=[-3.6, -2.1, 2.4], target=[-1.2, 0.3, 0.2])
+        pose = sapien_utils.look_at(eye=[-4.2, -2.2, 3.4], target=[-1.6, 0.1, 0.0])
         return CameraConfig("render_camera", pose=pose, width=512, height=384, fov=1.1)
 
     # ------------------------------------------------------------------ loading
