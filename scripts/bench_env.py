@@ -16,7 +16,6 @@ import time
 from dataclasses import dataclass
 
 import gymnasium as gym
-import numpy as np
 import tyro
 from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 

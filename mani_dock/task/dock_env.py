@@ -16,7 +16,15 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs import Actor, Pose
 from mani_skill.utils.structs.types import GPUMemoryConfig, SimConfig
 
+from mani_dock.perception.detection import (
+    CameraFrame,
+    Detections,
+    PatternDetector,
+    make_detector,
+)
+from mani_dock.reward import extrinsic_reward
 from mani_dock.task import geometry
+from mani_dock.task.projection import docked_view
 from mani_dock.task.robot import Giraff
 from mani_dock.task.scene import (
     FURNITURE_KINDS,
@@ -80,10 +88,22 @@ class MobileDockEnv(BaseEnv):
       robot's heading within `success_heading_deg` (10 deg) of the docking heading
     - failure: any contact of the robot with anything but the station's docking face
     - time limit: 100 s of simulated time (1000 steps at 10 Hz)
+
+    **Rewards:**
+    - ``sparse``: +1 on docking.
+    - ``dense`` and ``normalized_dense`` (the same: the paper's reward is normalized already):
+      the paper's extrinsic reward from the pattern detection every step
+      (`mani_dock.reward.extrinsic_reward`, with Max_s = 1000 steps and Max_a the pattern's
+      area in the docked view) plus +1 on docking.
+
+    **Detection:** `detector=` picks who finds the pattern in the head camera ("oracle": the
+    segmentation render; "classical": OpenCV; "model": a fine-tuned checkpoint, given as
+    ``detector_kwargs=dict(checkpoint=PATH)``; "none"). The result is in
+    ``obs["extra"]["detection"]`` as ``[found, cx/W, cy/H, w/W, h/H, score]``, in every obs mode.
     """
 
     SUPPORTED_ROBOTS = ["giraff"]
-    SUPPORTED_REWARD_MODES = ("sparse", "none")
+    SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
     agent: Giraff
 
     docking_heading = 0.0  # the robot faces +x, towards the station's wall, when docked
@@ -113,6 +133,8 @@ class MobileDockEnv(BaseEnv):
         room_depth: tuple[float, float] = (5.0, 8.0),
         room_width: tuple[float, float] = (5.0, 8.0),
         pattern: PatternSpec | dict | None = None,
+        detector: str | PatternDetector | None = "oracle",
+        detector_kwargs: dict | None = None,
         reconfiguration_freq: int | None = None,
         num_envs: int = 1,
         **kwargs,
@@ -159,6 +181,21 @@ class MobileDockEnv(BaseEnv):
             pattern = PatternSpec(**pattern)
         self.pattern_spec = pattern or PatternSpec()
         self.station_spec = StationSpec()
+        if detector in (None, "none"):
+            self.detector = None
+            if kwargs.get("reward_mode") in (None, "dense", "normalized_dense"):
+                raise ValueError(
+                    "reward_mode dense needs a detector: detector='none' allows sparse"
+                )
+        else:
+            self.detector = make_detector(detector, **(detector_kwargs or {}))
+        # Max_a and the tilt that centres the pattern when docked, from the camera model
+        self.docked_tilt, self.max_pattern_area, _ = docked_view(
+            self.head_camera, self.pattern_spec, self.station_spec
+        )
+        self.reward_max_steps = MAX_EPISODE_STEPS  # Max_s
+        self._pending_detection: Detections | None = None
+        self._last_detection: Detections | None = None
         if reconfiguration_freq is None:
             # one CPU env: a new room every episode (cheap with primitives); GPU: keep the batch
             reconfiguration_freq = 1 if num_envs == 1 else 0
@@ -234,6 +271,7 @@ class MobileDockEnv(BaseEnv):
         self.station = Actor.merge(stations, name="station")
         self.dock_face = Actor.merge(faces, name="dock_face")
         self.pattern = Actor.merge(patterns, name="pattern")
+        self.pattern_ids = self.pattern.per_scene_id.to(self.device)
         self.furniture = [Actor.merge(f, name=f"furniture_{k}") for k, f in enumerate(furniture)]
         self.obstacles = [Actor.merge(o, name=f"obstacle_{k}") for k, o in enumerate(obstacles)]
         as_tensor = lambda a: torch.as_tensor(a, dtype=torch.float32, device=self.device)
@@ -272,6 +310,8 @@ class MobileDockEnv(BaseEnv):
 
     # ------------------------------------------------------------------ episodes
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        if self.detector is not None:
+            self.detector.seed(int(self._episode_seed[0]))
         with torch.device(self.device):
             b = len(env_idx)
             room_min, room_max = self.room_min[env_idx], self.room_max[env_idx]
@@ -405,40 +445,62 @@ class MobileDockEnv(BaseEnv):
             pixel_ranges, camera, pixel, weight.float(), self.lidar.min_range, self.lidar.max_range
         ).to(self.device)
 
-    def _get_obs_sensor_data(self, apply_texture_transforms: bool = True) -> dict:
-        """Render every camera once; the lidar strips go to `extra`, not `sensor_data`."""
+    def _sense(self, head_textures: dict[str, bool] | None, apply_texture_transforms: bool = True):
+        """Render once and read what this step needs: the head camera's requested textures (or
+        None), the lidar ranges, and the pattern detection (or None without a detector)."""
+        need_head = head_textures is not None or self.detector is not None
+        sensors = list(self._sensors.values()) if need_head else self._lidar_sensors()
         for obj in self._hidden_objects:
             obj.hide_visual()
         self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
-        self.capture_sensor_data()
-        self._pending_lidar = self._read_lidar()
+        for sensor in sensors:
+            sensor.capture()
+        lidar = self._read_lidar()
+        head_obs, detection = None, None
+        if need_head:
+            head = self._sensors[HEAD_CAMERA_UID]
+            wanted = dict(rgb=False, depth=False, position=False, segmentation=False)
+            wanted.update(head_textures or {})
+            read = dict(wanted)
+            if self.detector is not None:
+                read[self.detector.needs] = True
+            data = head.get_obs(**read, apply_texture_transforms=True)
+            if self.detector is not None:
+                frame = CameraFrame(data.get("rgb"), data.get("segmentation"), self.pattern_ids)
+                detection = self.detector(frame)
+            if head_textures is not None:
+                if apply_texture_transforms:
+                    head_obs = {k: v for k, v in data.items() if wanted.get(k)}
+                else:
+                    head_obs = head.get_obs(**wanted, apply_texture_transforms=False)
+        if self.backend.render_device.is_cuda():
+            torch.cuda.synchronize()
+        return head_obs, lidar, detection
+
+    def _get_obs_sensor_data(self, apply_texture_transforms: bool = True) -> dict:
+        """The head camera's images; the lidar and detection of the same render go to `extra`."""
         visual = self.obs_mode_struct.visual
-        head = self._sensors[HEAD_CAMERA_UID]
         if self.obs_mode in ("state", "state_dict"):
-            data = head.get_obs(
-                position=False,
-                segmentation=False,
-                apply_texture_transforms=apply_texture_transforms,
-            )
+            textures = dict(rgb=True, depth=True)
         else:
-            data = head.get_obs(
+            textures = dict(
                 rgb=visual.rgb,
                 depth=visual.depth,
                 position=visual.position,
                 segmentation=visual.segmentation,
                 normal=visual.normal,
                 albedo=visual.albedo,
-                apply_texture_transforms=apply_texture_transforms,
             )
-        if self.backend.render_device.is_cuda():
-            torch.cuda.synchronize()
-        return {HEAD_CAMERA_UID: data}
+        head_obs, self._pending_lidar, self._pending_detection = self._sense(
+            textures, apply_texture_transforms
+        )
+        return {HEAD_CAMERA_UID: head_obs}
 
     def get_sensor_params(self) -> dict[str, dict[str, torch.Tensor]]:
         return {HEAD_CAMERA_UID: self._sensors[HEAD_CAMERA_UID].get_params()}
 
     def _get_obs_with_sensor_data(self, info: dict, apply_texture_transforms: bool = True) -> dict:
-        sensor_data = self._get_obs_sensor_data(apply_texture_transforms)  # also reads the lidar
+        sensor_data = self._get_obs_sensor_data(apply_texture_transforms)  # renders everything
         return dict(
             agent=self._get_obs_agent(),
             extra=self._get_obs_extra(info),
@@ -453,10 +515,21 @@ class MobileDockEnv(BaseEnv):
             sensor.capture()
         return self._read_lidar()
 
+    def detect_pattern(self) -> Detections:
+        """The detector's result on a fresh head-camera render."""
+        if self.detector is None:
+            raise RuntimeError("this env was made with detector='none'")
+        return self._sense(None)[2]
+
     def _get_obs_extra(self, info: dict) -> dict[str, torch.Tensor]:
-        lidar = self._pending_lidar if self._pending_lidar is not None else self.lidar_ranges()
-        self._pending_lidar = None
-        extra = dict(lidar=lidar)
+        if self._pending_lidar is None:  # state modes: nothing rendered yet this step
+            _, self._pending_lidar, self._pending_detection = self._sense(None)
+        extra = dict(lidar=self._pending_lidar)
+        if self._pending_detection is not None:
+            w, h = self.head_camera.width, self.head_camera.height
+            extra["detection"] = self._pending_detection.to_vector(w, h)
+            self._last_detection = self._pending_detection
+        self._pending_lidar = self._pending_detection = None
         if self.obs_mode_struct.use_state:
             pose2d = self.agent.base_pose_2d
             heading = geometry.wrap_angle(self.docking_heading - pose2d[:, 2])
@@ -474,6 +547,26 @@ class MobileDockEnv(BaseEnv):
     def compute_sparse_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
         """+1 on docking, 0 otherwise (a crash ends the episode with nothing)."""
         return info["success"].float()
+
+    def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
+        """The paper's reward: the extrinsic term from this step's detection, +1 on docking."""
+        if isinstance(obs, dict) and "detection" in obs.get("extra", {}):
+            detection = self._last_detection
+        else:  # obs_mode "none" renders nothing: detect now
+            detection = self.detect_pattern()
+        shaped = extrinsic_reward(
+            detection.centers,
+            detection.areas,
+            detection.found,
+            (self.head_camera.width, self.head_camera.height),
+            self.max_pattern_area,
+            self.reward_max_steps,
+        )
+        return shaped + info["success"].float()
+
+    def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        """Equal to the dense reward: eq. 3 is normalized by Max_s already (returns <= ~2)."""
+        return self.compute_dense_reward(obs, action, info)
 
     def task_config(self) -> dict:
         """The task's settings, for logs and checkpoints."""

@@ -40,6 +40,8 @@ class Giraff(BaseAgent):
     max_yaw_rate = 1.5  # rad/s
     max_tilt_step = 0.1  # rad per control step
     tilt_limits = (-0.35, 1.1)  # rad, as in the URDF
+    head_joint_height = 0.9  # m, head_tilt_joint's origin in the URDF
+    head_camera_offset = (0.03, 0.0, 0.07)  # m, head_camera_joint's origin in the URDF
 
     @property
     def _controller_configs(self):

@@ -1,0 +1,108 @@
+"""The learned pattern detector: torchvision's detection models with a one-class head, the
+checkpoint format that carries them, and the env backend that runs one batched."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+import torchvision
+from torchvision.models.detection import (
+    fasterrcnn_mobilenet_v3_large_320_fpn,
+    fasterrcnn_mobilenet_v3_large_fpn,
+    ssdlite320_mobilenet_v3_large,
+)
+
+from mani_dock.perception.detection import CameraFrame, Detections
+
+CHECKPOINT_FORMAT = "mani_dock.detector/1"
+CLASS_NAMES = ["charging_pattern"]  # label 1; torchvision keeps 0 for the background
+ARCHS = {
+    "fasterrcnn_mobilenet_v3_large_fpn": fasterrcnn_mobilenet_v3_large_fpn,
+    "fasterrcnn_mobilenet_v3_large_320_fpn": fasterrcnn_mobilenet_v3_large_320_fpn,
+    "ssdlite320_mobilenet_v3_large": ssdlite320_mobilenet_v3_large,
+}
+
+
+def build_model(arch: str, model_kwargs: dict[str, Any] | None = None, weights_backbone=None):
+    """A torchvision detector for one class (plus background), by its builder's name."""
+    if arch not in ARCHS:
+        raise ValueError(f"arch={arch!r} is not one of {sorted(ARCHS)}")
+    return ARCHS[arch](
+        weights=None,
+        weights_backbone=weights_backbone,
+        num_classes=len(CLASS_NAMES) + 1,
+        **(model_kwargs or {}),
+    )
+
+
+def save_checkpoint(path: Path, model: torch.nn.Module, arch: str, model_kwargs: dict, extra=None):
+    """Write atomically: a temporary file renamed over the target, so a kill never leaves a
+    half-written checkpoint under the real name."""
+    payload = dict(
+        format=CHECKPOINT_FORMAT,
+        arch=arch,
+        model_kwargs=model_kwargs,
+        class_names=CLASS_NAMES,
+        torchvision=torchvision.__version__,
+        state_dict=model.state_dict(),
+        **(extra or {}),
+    )
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path, map_location="cpu") -> tuple[torch.nn.Module, dict]:
+    """Rebuild the model a checkpoint describes. Loads with `weights_only=True` (no code runs)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"detector checkpoint {path} does not exist")
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:  # corrupt, truncated, or not a torch file
+        raise ValueError(f"{path} is not a readable detector checkpoint: {e}") from e
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not a mani_dock detector checkpoint ({CHECKPOINT_FORMAT})")
+    model = build_model(payload["arch"], payload.get("model_kwargs"))
+    try:
+        model.load_state_dict(payload["state_dict"])
+    except RuntimeError as e:
+        raise ValueError(f"{path}: weights do not fit arch {payload['arch']!r}: {e}") from e
+    return model.eval(), payload
+
+
+class ModelDetector:
+    """Runs a fine-tuned checkpoint on the batch; keeps the best pattern box per frame."""
+
+    needs = "rgb"
+
+    def __init__(self, checkpoint: Path, score_threshold: float = 0.5, device: str | None = None):
+        if not 0.0 <= score_threshold <= 1.0:
+            raise ValueError(f"score_threshold must be in [0, 1], got {score_threshold}")
+        self.model, self.info = load_checkpoint(checkpoint)
+        self.score_threshold = score_threshold
+        self.device = device
+
+    def seed(self, seed: int) -> None:  # deterministic
+        pass
+
+    @torch.inference_mode()
+    def __call__(self, frame: CameraFrame) -> Detections:
+        device = self.device or frame.rgb.device
+        self.model.to(device)
+        images = frame.rgb.to(device).permute(0, 3, 1, 2).float() / 255.0
+        outputs = self.model(list(images))
+        det = Detections.none(len(outputs), frame.rgb.device)
+        for i, out in enumerate(outputs):
+            keep = (out["labels"] == 1) & (out["scores"] >= self.score_threshold)
+            if keep.any():
+                best = out["scores"].masked_fill(~keep, -1).argmax()
+                det.found[i] = True
+                det.boxes[i] = out["boxes"][best].to(det.boxes.device)
+                det.scores[i] = out["scores"][best].to(det.scores.device)
+        return det
