@@ -4,8 +4,9 @@
 
 Measures, with random actions: env steps/s in one process (obs_mode rgb: head camera + lidar),
 env steps/s of two processes (gymnasium AsyncVectorEnv of CPUGymWrapper envs), obs_mode state
-(lidar only), and the raw SAPIEN rate of the very same scene and cameras (physics substeps +
-render + read back, no ManiSkill). The ratio env / raw says what ManiSkill and our Python cost.
+(lidar only), obs_mode rgb with each pattern detector backend, and the raw SAPIEN rate of the
+very same scene and cameras (physics substeps + render + read back, no ManiSkill). The ratio
+env / raw says what ManiSkill and our Python cost.
 Last line: JSON.
 """
 
@@ -14,6 +15,7 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import gymnasium as gym
 import tyro
@@ -29,10 +31,12 @@ class Args:
     warmup: int = 20
     """untimed steps first"""
     seed: int = 0
+    model_checkpoint: str = "models/detector.pt"
+    """detector checkpoint for the `model` backend (skipped when the file is absent)"""
 
 
-def env_rate(args: Args, obs_mode: str) -> tuple[float, gym.Env]:
-    env = gym.make("MobileDock-v1", obs_mode=obs_mode, reconfiguration_freq=0)
+def env_rate(args: Args, obs_mode: str, **kwargs) -> tuple[float, gym.Env]:
+    env = gym.make("MobileDock-v1", obs_mode=obs_mode, reconfiguration_freq=0, **kwargs)
     env.reset(seed=args.seed)
     env.action_space.seed(args.seed)
     for _ in range(args.warmup):
@@ -73,7 +77,13 @@ def raw_sapien_rate(args: Args, env: gym.Env) -> float:
 def two_process_rate(args: Args) -> float:
     def make():
         return CPUGymWrapper(
-            gym.make("mani_dock:MobileDock-v1", obs_mode="rgb", reconfiguration_freq=0)
+            gym.make(
+                "mani_dock:MobileDock-v1",
+                obs_mode="rgb",
+                reconfiguration_freq=0,
+                detector="none",
+                reward_mode="sparse",
+            )
         )
 
     envs = gym.vector.AsyncVectorEnv([make, make], context="forkserver")
@@ -91,14 +101,24 @@ def two_process_rate(args: Args) -> float:
 
 
 def main(args: Args) -> dict:
-    rgb_rate, env = env_rate(args, "rgb")
+    rgb_rate, env = env_rate(args, "rgb", detector="none", reward_mode="sparse")
     print(f"env rgb+lidar, 1 process: {rgb_rate:.1f} steps/s", flush=True)
     raw_rate = raw_sapien_rate(args, env)
     print(f"raw SAPIEN, same scene and cameras: {raw_rate:.1f} frames/s", flush=True)
     env.close()
-    state_rate, env = env_rate(args, "state")
+    state_rate, env = env_rate(args, "state", detector="none", reward_mode="sparse")
     env.close()
     print(f"env state (lidar only), 1 process: {state_rate:.1f} steps/s", flush=True)
+    detector_ms = {}
+    backends = {"oracle": {}, "classical": {}}
+    if Path(args.model_checkpoint).is_file():
+        backends["model"] = dict(checkpoint=args.model_checkpoint)
+    for name, kwargs in backends.items():
+        rate, env = env_rate(args, "rgb", detector=name, detector_kwargs=kwargs)
+        env.close()
+        detector_ms[name] = round(1000 / rate, 2)
+        print(f"env rgb+lidar, detector {name}: {rate:.1f} steps/s", flush=True)
+    detector_ms["none"] = round(1000 / rgb_rate, 2)
     two_rate = two_process_rate(args)
     print(f"env rgb+lidar, 2 processes: {two_rate:.1f} steps/s in all", flush=True)
     result = dict(
@@ -107,6 +127,7 @@ def main(args: Args) -> dict:
         ratio=round(rgb_rate / raw_rate, 3),
         state_env_steps_per_s=round(state_rate, 1),
         two_process_env_steps_per_s=round(two_rate, 1),
+        ms_per_step_by_detector=detector_ms,
         steps=args.steps,
         device="cpu",
     )
