@@ -170,7 +170,12 @@ def main(args: Args) -> dict:
     if args.episodes <= 0:
         raise SystemExit(f"--episodes must be positive, got {args.episodes}")
     env = gym.make(
-        "MobileDock-v1", obs_mode=args.obs_mode, obstacles=args.obstacles, furniture=args.furniture
+        "MobileDock-v1",
+        obs_mode=args.obs_mode,
+        obstacles=args.obstacles,
+        furniture=args.furniture,
+        detector="none",  # the expert reads true poses: no need to render the head camera
+        reward_mode="sparse",
     )
     expert = DockingExpert(env.unwrapped)
     results = []
