@@ -199,6 +199,7 @@ def main(args: Args) -> dict:
         seed=args.seed,
         success_rate=len(wins) / len(results),
         collision_rate=sum(r["collision"] for r in results) / len(results),
+        mean_obstacles_placed=float(np.mean([r["obstacles_placed"] for r in results])),
         mean_time_s=float(np.mean([r["time_s"] for r in wins])) if wins else None,
     )
     print(json.dumps(summary))

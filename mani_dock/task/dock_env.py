@@ -293,20 +293,21 @@ class MobileDockEnv(BaseEnv):
     def _load_lighting(self, options: dict):
         ambient = self._batched_episode_rng[0].uniform(0.15, 0.45)
         self.scene.set_ambient_light([ambient] * 3)
+        # a rough measure of each room's brightness: ambient + sun + lamp (seen from ~2 m)
+        self.light_levels = np.full(self.num_envs, ambient)
         for i in range(self.num_envs):
             rng = self._batched_episode_rng[i]
             tint = np.array([1.0, rng.uniform(0.85, 1.0), rng.uniform(0.7, 1.0)])
             if rng.rand() < 0.5:
                 tint = tint[::-1]  # cool light as often as warm
             direction = [rng.uniform(-1, 1), rng.uniform(-1, 1), -1.0]
-            self.scene.add_directional_light(
-                direction, (tint * rng.uniform(0.3, 1.2)).tolist(), scene_idxs=[i]
-            )
+            sun = tint * rng.uniform(0.3, 1.2)
+            self.scene.add_directional_light(direction, sun.tolist(), scene_idxs=[i])
             x = rng.uniform(self.room_min[i, 0].item() + 1, -1.0)
             y = rng.uniform(self.room_min[i, 1].item() + 1, self.room_max[i, 1].item() - 1)
-            self.scene.add_point_light(
-                [x, y, 2.3], (tint * rng.uniform(0.5, 4.0)).tolist(), scene_idxs=[i]
-            )
+            lamp = tint * rng.uniform(0.5, 4.0)
+            self.scene.add_point_light([x, y, 2.3], lamp.tolist(), scene_idxs=[i])
+            self.light_levels[i] += sun.mean() + lamp.mean() / 4
 
     # ------------------------------------------------------------------ episodes
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):

@@ -107,6 +107,17 @@ def build_room(
         "wall_right": ([depth / 2, t / 2, h / 2], [cx, y_min - t / 2, h / 2], wall_colour),
     }
     actors = []
+    # the ceiling: a plane facing down, so the robot's camera sees it and the render camera above
+    # the room sees through it (back faces are culled)
+    ceiling = scene.create_actor_builder()
+    ceiling.add_plane_visual(
+        pose=sapien.Pose(p=[cx, cy, h - 0.01], q=[0.7071068, 0, 0.7071068, 0]),  # overlap the walls
+        scale=[1, depth / 2 + t, width / 2 + t],
+        material=_material(random_colour(rng, sat=(0.0, 0.1), val=(0.8, 1.0))),
+    )
+    ceiling.set_scene_idxs([env_i])
+    ceiling.set_initial_pose(sapien.Pose())
+    actors.append(ceiling.build_static(name=f"ceiling_{env_i}"))
     for name, (half, pos, colour) in parts.items():
         builder = scene.create_actor_builder()
         builder.add_box_collision(half_size=half)
