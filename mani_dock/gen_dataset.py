@@ -243,24 +243,22 @@ def generate(args: Generate) -> dict:
     _claim_directory(args)
     t0 = time.perf_counter()
     if args.workers > 1:
-        base = [sys.executable, "-m", "mani_dock.gen_dataset"] + [
-            a for a in sys.argv[1:] if not a.startswith("--workers")
+        flags = [
+            item
+            for name, value in asdict(args).items()
+            if name not in ("workers", "shard_index", "num_shards")
+            for item in (f"--{name.replace('_', '-')}", str(value))
         ]
-        if "--out" not in base:
-            base += [
-                "--out",
-                str(args.out),
-                "--num-images",
-                str(args.num_images),
-                "--seed",
-                str(args.seed),
-            ]
+        base = [
+            sys.executable,
+            "-m",
+            "mani_dock.gen_dataset",
+            *flags,
+            "--num-shards",
+            str(args.workers),
+        ]
         procs = [
-            subprocess.Popen(
-                base
-                + ["--workers", "1", "--num-shards", str(args.workers), "--shard-index", str(k)],
-                stdout=subprocess.DEVNULL,
-            )
+            subprocess.Popen([*base, "--shard-index", str(k)], stdout=subprocess.DEVNULL)
             for k in range(args.workers)
         ]
         codes = [p.wait() for p in procs]
