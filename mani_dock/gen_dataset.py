@@ -47,7 +47,7 @@ class Generate:
     """horizontal field of view, the head camera's by default"""
     images_per_room: int = 10
     """images made in one procedural room before the next"""
-    boards: int = 8
+    boards: int = 10
     """extra pattern boards per room, beside the station's own"""
     distractors: int = 6
     """look-alike objects per room (two or four circles, dots, posters, balls, rings)"""

@@ -1,7 +1,7 @@
 """Render the README's picture: a room seen from its corner, and what the robot's head camera
 and laser see at the same moment.
 
-    .venv/bin/python scripts/make_readme_images.py [--seed 3] [--out docs/mobiledock.png]
+    .venv/bin/python scripts/make_readme_images.py [--seed 8] [--out docs/mobiledock.png]
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import mani_dock  # noqa: F401
 
 @dataclass
 class Args:
-    seed: int = 3
+    seed: int = 8
     out: Path = Path("docs/mobiledock.png")
     obstacles: int = 1
 

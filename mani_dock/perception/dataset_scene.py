@@ -37,7 +37,7 @@ DISTRACTOR_KINDS = ("two_circles", "four_circles", "dot", "poster", "ball", "rin
 class SceneRanges:
     """What each image randomizes, beyond the room itself."""
 
-    boards: int = 8  # extra pattern boards per room (the station's own is always there)
+    boards: int = 10  # extra pattern boards per room (the station's own is always there)
     distractors: int = 6
     board_scale: tuple[float, float] = (0.6, 1.6)
     board_distance: tuple[float, float] = (0.5, 5.0)  # m from the camera, free-standing ones
