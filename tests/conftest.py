@@ -19,3 +19,17 @@ def rgb_env():
     env = gym.make("MobileDock-v1", obs_mode="rgb", render_mode="rgb_array")
     yield env
     env.close()
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory):
+    """Eight small synthetic images, made once for the detector tests."""
+    from mani_dock.gen_dataset import Generate, generate
+
+    out = tmp_path_factory.mktemp("tiny") / "patterns"
+    generate(
+        Generate(
+            out=out, num_images=8, seed=5, width=64, height=48, images_per_room=4, val_fraction=0.25
+        )
+    )
+    return out

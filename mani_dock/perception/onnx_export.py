@@ -29,9 +29,12 @@ def export_onnx(model: torch.nn.Module, path: Path, height: int, width: int) -> 
     return path
 
 
-def onnx_max_abs_diff(model: torch.nn.Module, path: Path, images: list[torch.Tensor]) -> float:
-    """Largest difference between torch's and onnxruntime's boxes and scores on `images`
-    (infinite when they disagree on how many boxes there are)."""
+def onnx_max_abs_diff(
+    model: torch.nn.Module, path: Path, images: list[torch.Tensor], top: int = 10
+) -> float:
+    """How far onnxruntime's output is from torch's on `images`: over the `top` best boxes, the
+    largest score difference (both sorted) and the largest distance from a box to its nearest
+    counterpart (so boxes of equal score may come out in any order)."""
     import onnxruntime as ort
 
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
@@ -40,19 +43,18 @@ def onnx_max_abs_diff(model: torch.nn.Module, path: Path, images: list[torch.Ten
     with torch.inference_mode():
         for image in images:
             ref = model([image])[0]
-            boxes, scores, labels = session.run(None, {"image": image.numpy()})
-            if boxes.shape != tuple(ref["boxes"].shape):
-                return float("inf")
-            # the best `top` boxes, by score: equal scores may come out in another order
-            top = min(10, len(scores))
-            mine, theirs = (
-                np.argsort(-scores, kind="stable")[:top],
-                torch.argsort(-ref["scores"], stable=True)[:top],
-            )
+            boxes, scores, _ = session.run(None, {"image": image.numpy()})
+            ref_boxes, ref_scores = ref["boxes"].numpy(), ref["scores"].numpy()
+            k = min(top, len(scores), len(ref_scores))
+            if k == 0:
+                if len(scores) != len(ref_scores):
+                    return float("inf")
+                continue
+            best = np.argsort(-scores, kind="stable")[:k]
             worst = max(
-                worst, float(np.abs(boxes[mine] - ref["boxes"][theirs].numpy()).max(initial=0.0))
+                worst,
+                float(np.abs(np.sort(scores)[::-1][:k] - np.sort(ref_scores)[::-1][:k]).max()),
             )
-            worst = max(
-                worst, float(np.abs(scores[mine] - ref["scores"][theirs].numpy()).max(initial=0.0))
-            )
+            gaps = np.abs(boxes[best][:, None] - ref_boxes[None]).max(-1).min(1)
+            worst = max(worst, float(gaps.max()))
     return worst

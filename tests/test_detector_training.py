@@ -1,0 +1,121 @@
+"""train_detector and eval_detector end to end on a tiny dataset (SSDlite: the quickest arch)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from mani_dock import eval_detector, train_detector
+from mani_dock.perception.model import load_checkpoint
+
+TINY = dict(
+    arch="ssdlite320_mobilenet_v3_large",
+    batch_size=2,
+    workers=0,
+    max_iters_per_epoch=2,
+    warmup_iters=2,
+)
+
+
+def _train(data, out, **kw):
+    return train_detector.main(train_detector.Args(data=data, out=out, **{**TINY, **kw}))
+
+
+@pytest.fixture(scope="module")
+def two_epoch_run(tiny_dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "a"
+    _train(tiny_dataset, out, epochs=2)
+    return out
+
+
+def test_training_writes_loadable_checkpoints(two_epoch_run, capsys):
+    model, info = load_checkpoint(two_epoch_run / "best.pt")
+    assert info["arch"] == "ssdlite320_mobilenet_v3_large"
+    state = torch.load(two_epoch_run / "last.pt", weights_only=True)
+    assert state["epoch"] == 2
+    assert (two_epoch_run / "args.json").is_file() and any((two_epoch_run / "tb").iterdir())
+
+
+def test_backbone_weights_say_what_happens(tiny_dataset, tmp_path, capsys):
+    _train(tiny_dataset, tmp_path / "scratch", epochs=1, backbone_weights="none")
+    assert "training from scratch" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="no such file"):
+        _train(
+            tiny_dataset, tmp_path / "x", epochs=1, backbone_weights=str(tmp_path / "missing.pth")
+        )
+
+
+def test_killed_training_resumes_exactly(tiny_dataset, two_epoch_run, tmp_path):
+    out = tmp_path / "b"
+    cmd = [
+        sys.executable,
+        "-m",
+        "mani_dock.train_detector",
+        "--data",
+        str(tiny_dataset),
+        "--out",
+        str(out),
+        "--epochs",
+        "2",
+    ] + [f"--{k.replace('_', '-')}={v}" for k, v in TINY.items()]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+    deadline = time.time() + 300
+    while time.time() < deadline and not (out / "last.pt").exists():
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    state = torch.load(out / "last.pt", weights_only=True)
+    if state["epoch"] == 2:
+        pytest.skip("the run finished before it could be killed")
+    _train(tiny_dataset, out, epochs=2, resume=True)
+    a = torch.load(two_epoch_run / "final.pt", weights_only=True)["state_dict"]
+    b = torch.load(out / "final.pt", weights_only=True)["state_dict"]
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_refusals(tiny_dataset, two_epoch_run, tmp_path):
+    with pytest.raises(SystemExit, match="--resume"):
+        _train(tiny_dataset, two_epoch_run, epochs=2)
+    with pytest.raises(SystemExit, match="epochs"):
+        _train(tiny_dataset, two_epoch_run, epochs=3, resume=True)
+    (tmp_path / "notcoco" / "images").mkdir(parents=True)
+    (tmp_path / "notcoco" / "annotations").mkdir()
+    (tmp_path / "notcoco" / "annotations" / "train.json").write_text('{"hello": 1}')
+    with pytest.raises(ValueError, match="not a COCO"):
+        _train(tmp_path / "notcoco", tmp_path / "c", epochs=1)
+    with pytest.raises(FileNotFoundError, match="images"):
+        _train(tmp_path / "empty", tmp_path / "d", epochs=1)
+    assert not (tmp_path / "c").exists() and not (tmp_path / "d").exists()
+
+
+def test_eval_reports_map_speed_and_onnx(tiny_dataset, two_epoch_run, tmp_path, capsys):
+    result = eval_detector.main(
+        eval_detector.Args(
+            checkpoint=two_epoch_run / "best.pt",
+            data=tiny_dataset,
+            split="train",
+            timing_images=3,
+            onnx_check=True,
+            export_onnx=tmp_path / "det.onnx",
+            results=tmp_path / "res.json",
+        )
+    )
+    for key in ("map50", "map", "images", "ms_per_image", "onnx_max_abs_diff"):
+        assert key in result
+    assert 0.0 <= result["map50"] <= 1.0 and result["images"] == 6 and result["ms_per_image"] > 0
+    assert (tmp_path / "det.onnx").stat().st_size > 1e6
+    # an untrained model scores every box alike, so NMS may keep other boxes among equals;
+    # a trained one agrees to a fraction of a pixel (see the closing notes); here: same outputs
+    # in kind and size
+    assert result["onnx_max_abs_diff"] < 64
+    assert json.loads((tmp_path / "res.json").read_text()) == json.loads(
+        capsys.readouterr().out.strip().splitlines()[-1]
+    )
