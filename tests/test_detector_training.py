@@ -112,9 +112,8 @@ def test_eval_reports_map_speed_and_onnx(tiny_dataset, two_epoch_run, tmp_path, 
         assert key in result
     assert 0.0 <= result["map50"] <= 1.0 and result["images"] == 6 and result["ms_per_image"] > 0
     assert (tmp_path / "det.onnx").stat().st_size > 1e6
-    # an untrained model scores every box alike, so NMS may keep other boxes among equals;
-    # a trained one agrees to a fraction of a pixel (see the closing notes); here: same outputs
-    # in kind and size
+    # an untrained model scores every box alike, so NMS may keep other boxes among equals:
+    # this checks that onnxruntime runs the export and gives boxes and scores of the same kind
     assert result["onnx_max_abs_diff"] < 64
     assert json.loads((tmp_path / "res.json").read_text()) == json.loads(
         capsys.readouterr().out.strip().splitlines()[-1]
