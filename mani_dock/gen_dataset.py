@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from mani_dock.perception.coco import coco_document, load_coco, split_ids, write_json_atomic
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2  # bump when the same options would make other images
 
 
 @dataclass

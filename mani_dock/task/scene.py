@@ -91,6 +91,49 @@ def _material(colour, roughness=0.8) -> sapien.render.RenderMaterial:
     return sapien.render.RenderMaterial(base_color=colour, roughness=roughness, metallic=0.0)
 
 
+FLOOR_TEXTURES = ("planks", "tiles", "carpet", "plain")
+WALL_TEXTURES = ("stripes", "plaster", "plain")
+
+
+def procedural_texture(kind: str, rng: np.random.RandomState, size: int = 64) -> np.ndarray:
+    """A (size, size) brightness pattern in [0.6, 1]: the room's texture, made from the seed
+    (no image files). Multiplied with a colour by `textured_material`."""
+    y, x = np.mgrid[0:size, 0:size] / size
+    if kind == "planks":
+        rows = rng.randint(5, 10)
+        plank = np.floor(y * rows)
+        shade = rng.uniform(0.75, 1.0, rows + 1)[plank.astype(int)]
+        grain = 0.05 * np.sin(
+            2 * np.pi * (x * rng.uniform(2, 6) + rng.rand(rows + 1)[plank.astype(int)])
+        )
+        img = shade + grain - 0.25 * ((y * rows) % 1 < 0.06)
+    elif kind == "tiles":
+        n = rng.randint(4, 9)
+        img = 1.0 - 0.35 * (((x * n) % 1 < 0.06) | ((y * n) % 1 < 0.06))
+    elif kind == "carpet":
+        img = 0.85 + 0.1 * rng.standard_normal((size, size))
+    elif kind == "stripes":
+        n = rng.randint(6, 16)
+        img = 0.9 + 0.1 * np.sign(np.sin(2 * np.pi * n * x))
+    elif kind == "plaster":
+        coarse = rng.standard_normal((8, 8))
+        img = 0.9 + 0.05 * np.kron(coarse, np.ones((size // 8, size // 8)))
+    elif kind == "plain":
+        img = np.ones((size, size))
+    else:
+        raise ValueError(f"unknown texture kind {kind!r}")
+    return np.clip(img, 0.6, 1.0)
+
+
+def textured_material(colour, pattern: np.ndarray, roughness: float = 0.8):
+    rgba = np.empty((*pattern.shape, 4), np.uint8)
+    rgba[..., :3] = np.clip(255 * np.asarray(colour[:3])[None, None] * pattern[..., None], 0, 255)
+    rgba[..., 3] = 255
+    material = _material([1.0, 1.0, 1.0, 1.0], roughness)
+    material.base_color_texture = sapien.render.RenderTexture2D(rgba, "R8G8B8A8Unorm", srgb=True)
+    return material
+
+
 def build_room(
     scene: ManiSkillScene, env_i: int, depth: float, width: float, y_min: float, rng
 ) -> list[Actor]:
@@ -99,12 +142,14 @@ def build_room(
     wall_colour = random_colour(rng)
     cx, cy = -depth / 2, y_min + width / 2
     t, h = WALL_THICKNESS, WALL_HEIGHT
+    floor = textured_material(floor_colour, procedural_texture(rng.choice(FLOOR_TEXTURES), rng))
+    wall = textured_material(wall_colour, procedural_texture(rng.choice(WALL_TEXTURES), rng))
     parts = {
-        "floor": ([depth / 2 + t, width / 2 + t, 0.05], [cx, cy, -0.05], floor_colour),
-        "wall_station": ([t / 2, width / 2 + t, h / 2], [t / 2, cy, h / 2], wall_colour),
-        "wall_back": ([t / 2, width / 2 + t, h / 2], [-depth - t / 2, cy, h / 2], wall_colour),
-        "wall_left": ([depth / 2, t / 2, h / 2], [cx, y_min + width + t / 2, h / 2], wall_colour),
-        "wall_right": ([depth / 2, t / 2, h / 2], [cx, y_min - t / 2, h / 2], wall_colour),
+        "floor": ([depth / 2 + t, width / 2 + t, 0.05], [cx, cy, -0.05], floor),
+        "wall_station": ([t / 2, width / 2 + t, h / 2], [t / 2, cy, h / 2], wall),
+        "wall_back": ([t / 2, width / 2 + t, h / 2], [-depth - t / 2, cy, h / 2], wall),
+        "wall_left": ([depth / 2, t / 2, h / 2], [cx, y_min + width + t / 2, h / 2], wall),
+        "wall_right": ([depth / 2, t / 2, h / 2], [cx, y_min - t / 2, h / 2], wall),
     }
     actors = []
     # the ceiling: a plane facing down, so the robot's camera sees it and the render camera above
@@ -118,10 +163,10 @@ def build_room(
     ceiling.set_scene_idxs([env_i])
     ceiling.set_initial_pose(sapien.Pose())
     actors.append(ceiling.build_static(name=f"ceiling_{env_i}"))
-    for name, (half, pos, colour) in parts.items():
+    for name, (half, pos, material) in parts.items():
         builder = scene.create_actor_builder()
         builder.add_box_collision(half_size=half)
-        builder.add_box_visual(half_size=half, material=_material(colour))
+        builder.add_box_visual(half_size=half, material=material)
         builder.set_scene_idxs([env_i])
         builder.set_initial_pose(sapien.Pose(p=pos))
         actors.append(builder.build_static(name=f"{name}_{env_i}"))
