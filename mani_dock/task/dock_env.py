@@ -344,14 +344,14 @@ class MobileDockEnv(BaseEnv):
             placed = torch.zeros(b, dtype=torch.int32)
             for k, obstacle in enumerate(self.obstacles):
                 radius = self.obstacle_radius[env_idx, k]
-                # spread along the path: obstacle k in the k-th slice of [0.25, 0.75]
-                t0 = 0.25 + 0.5 * k / len(self.obstacles)
-                t = t0 + 0.5 / len(self.obstacles) * torch.rand(b, 8)
+                # anywhere along the path between the start's and the final lane's keep-outs
                 path = docked - start_xy
-                normal = torch.stack([-path[:, 1], path[:, 0]], 1) / torch.linalg.norm(
-                    path, dim=1, keepdim=True
-                )
-                side = self.obstacle_lateral_offset * (2 * torch.rand(b, 8) - 1)
+                length = torch.linalg.norm(path, dim=1, keepdim=True)
+                first = r + 0.2 + radius[:, None]
+                last = length - (self.approach_lane_length + r + 0.15 + radius[:, None])
+                t = (first + (last - first).clamp_min(0) * torch.rand(b, 32)) / length
+                normal = torch.stack([-path[:, 1], path[:, 0]], 1) / length
+                side = self.obstacle_lateral_offset * (2 * torch.rand(b, 32) - 1)
                 candidates = (
                     start_xy[:, None]
                     + t[..., None] * path[:, None]
