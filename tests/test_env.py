@@ -43,6 +43,8 @@ def test_obs_modes_with_and_without_cpu_wrapper(obs_mode):
             obs["extra"]["lidar"].shape == (1, 90) and obs["extra"]["lidar"].dtype == torch.float32
         )
         assert "dock_pose" not in obs["extra"]  # privileged goal only in state modes
+        # no absolute base pose either: the station is at the origin of every room
+        assert set(obs["agent"]) == {"head_tilt", "head_tilt_vel", "base_vel"}
         if "depth" in obs_mode:
             assert cam["depth"].shape == (1, 96, 128, 1)
             assert cam["segmentation"].shape == (1, 96, 128, 1)

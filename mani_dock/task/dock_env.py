@@ -522,6 +522,22 @@ class MobileDockEnv(BaseEnv):
             raise RuntimeError("this env was made with detector='none'")
         return self._sense(None)[2]
 
+    def _get_obs_agent(self) -> dict[str, torch.Tensor]:
+        """State modes: the full joint state, as ManiSkill gives it (privileged: the base joints
+        are the robot's pose in a world whose station always sits at the origin). Sensor modes:
+        only what the robot feels, the head tilt and the base's odometry velocities, so a visual
+        policy has to find the station with its sensors."""
+        if self.obs_mode_struct.use_state:
+            return super()._get_obs_agent()
+        qpos, qvel = self.agent.robot.get_qpos(), self.agent.robot.get_qvel()
+        yaw = qpos[:, 2]
+        forward = qvel[:, 0] * torch.cos(yaw) + qvel[:, 1] * torch.sin(yaw)
+        return dict(
+            head_tilt=qpos[:, 3:4],
+            head_tilt_vel=qvel[:, 3:4],
+            base_vel=torch.stack([forward, qvel[:, 2]], 1),
+        )
+
     def _get_obs_extra(self, info: dict) -> dict[str, torch.Tensor]:
         if self._pending_lidar is None:  # state modes: nothing rendered yet this step
             _, self._pending_lidar, self._pending_detection = self._sense(None)
