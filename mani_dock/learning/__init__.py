@@ -1,0 +1,1 @@
+"""Learning: the vectorized envs, the policy network and PPO."""

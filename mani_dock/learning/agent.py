@@ -1,0 +1,95 @@
+"""The paper's policy network: the CNN of Mnih et al. on the head camera, a small MLP on the
+laser ranges, detection vector and proprioception, then actor and critic heads."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+from torch.distributions import Categorical, Normal
+
+
+def layer_init(layer: nn.Module, std: float = np.sqrt(2), bias: float = 0.0) -> nn.Module:
+    nn.init.orthogonal_(layer.weight, std)
+    nn.init.constant_(layer.bias, bias)
+    return layer
+
+
+class NatureCNN(nn.Module):
+    """Three convolutions (8x8/4, 4x4/2, 3x3/1) and a fully connected layer."""
+
+    def __init__(self, height: int, width: int, out_features: int = 256):
+        super().__init__()
+        self.convs = nn.Sequential(
+            layer_init(nn.Conv2d(3, 32, 8, stride=4)),
+            nn.ReLU(),
+            layer_init(nn.Conv2d(32, 64, 4, stride=2)),
+            nn.ReLU(),
+            layer_init(nn.Conv2d(64, 64, 3, stride=1)),
+            nn.ReLU(),
+            nn.Flatten(),
+        )
+        with torch.no_grad():
+            n = self.convs(torch.zeros(1, 3, height, width)).shape[1]
+        self.fc = nn.Sequential(layer_init(nn.Linear(n, out_features)), nn.ReLU())
+
+    def forward(self, rgb: torch.Tensor) -> torch.Tensor:
+        """rgb: (N, H, W, 3) uint8."""
+        return self.fc(self.convs(rgb.permute(0, 3, 1, 2).float() / 255.0))
+
+
+class DockingAgent(nn.Module):
+    """Actor-critic over {"rgb", "state"} observations. Continuous actions: a diagonal Gaussian
+    in the action box (actions are clipped by the env); discrete: one categorical per branch."""
+
+    def __init__(self, image_hw: tuple[int, int], state_dim: int, action_space, hidden: int = 256):
+        super().__init__()
+        self.encoder = NatureCNN(*image_hw, out_features=hidden)
+        self.state_mlp = nn.Sequential(layer_init(nn.Linear(state_dim, 128)), nn.Tanh())
+        self.trunk = nn.Sequential(layer_init(nn.Linear(hidden + 128, hidden)), nn.ReLU())
+        self.critic = layer_init(nn.Linear(hidden, 1), std=1.0)
+        self.discrete = hasattr(action_space, "nvec")
+        if self.discrete:
+            self.branches = [int(n) for n in np.asarray(action_space.nvec).reshape(-1)]
+            self.actor = layer_init(nn.Linear(hidden, sum(self.branches)), std=0.01)
+        else:
+            low, high = (
+                torch.as_tensor(np.asarray(b, np.float32)).reshape(-1)
+                for b in (action_space.low, action_space.high)
+            )
+            self.register_buffer("action_center", (high + low) / 2)
+            self.register_buffer("action_scale", (high - low) / 2)
+            self.actor = layer_init(nn.Linear(hidden, low.numel()), std=0.01)
+            self.log_std = nn.Parameter(torch.full((low.numel(),), -0.5))
+
+    def features(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.trunk(torch.cat([self.encoder(obs["rgb"]), self.state_mlp(obs["state"])], 1))
+
+    def value(self, obs) -> torch.Tensor:
+        return self.critic(self.features(obs)).squeeze(-1)
+
+    def _dist(self, h: torch.Tensor):
+        if self.discrete:
+            return [
+                Categorical(logits=lg) for lg in torch.split(self.actor(h), self.branches, dim=-1)
+            ]
+        mean = self.action_center + self.action_scale * torch.tanh(self.actor(h))
+        return Normal(mean, self.action_scale * self.log_std.exp())
+
+    def act(self, obs, action: torch.Tensor | None = None, deterministic: bool = False):
+        """(action, log-prob, entropy, value); with `action` given, that action's log-prob."""
+        h = self.features(obs)
+        dist = self._dist(h)
+        if self.discrete:
+            if action is None:
+                action = torch.stack(
+                    [d.probs.argmax(-1) if deterministic else d.sample() for d in dist], -1
+                )
+            logp = sum(d.log_prob(action[:, i]) for i, d in enumerate(dist))
+            entropy = sum(d.entropy() for d in dist)
+        else:
+            if action is None:
+                action = dist.mean if deterministic else dist.sample()
+            logp = dist.log_prob(action).sum(-1)
+            entropy = dist.entropy().sum(-1)
+        return action, logp, entropy, self.critic(h).squeeze(-1)

@@ -1,0 +1,149 @@
+"""The one place that builds vectorized MobileDock-v1 envs for learning.
+
+CPU: one ManiSkill env per process (`CPUGymWrapper`) in a gymnasium `AsyncVectorEnv`;
+GPU: `num_envs` parallel envs on `physx_cuda` with batched rendering (`ManiSkillVectorEnv`).
+Both give the same thing above them: dict observations `{"rgb": (N, H, W, 3) uint8,
+"state": (N, D) float}` as torch tensors on the learner's device, auto-reset in the same step
+(the finished episode's last observation in `final_obs`), and per-episode metrics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+
+@dataclass
+class EnvConfig:
+    num_envs: int = 2
+    obstacles: int = 0
+    reward_mode: str = "normalized_dense"
+    """normalized_dense: the paper's shaped reward; sparse: +1 on docking only"""
+    detector: str = "oracle"
+    discrete: bool = False
+    """the paper's discrete actions (translate / rotate / tilt branches)"""
+    sim_backend: str = "auto"
+    """auto: physx_cuda with a GPU and num_envs > 1, else physx_cpu (one env per process)"""
+    env_kwargs: dict = field(default_factory=dict)
+
+
+def _make_one(config: EnvConfig, seed: int):
+    """A single-env constructor for a worker process (imports mani_dock there)."""
+
+    def thunk():
+        from mani_skill.utils.wrappers.flatten import FlattenRGBDObservationWrapper
+        from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
+
+        import mani_dock  # noqa: F401
+        from mani_dock.task.actions import DiscreteDockActions
+
+        env = gym.make(
+            "MobileDock-v1",
+            obs_mode="rgb",
+            reward_mode=config.reward_mode,
+            obstacles=config.obstacles,
+            detector=config.detector,
+            **config.env_kwargs,
+        )
+        env = FlattenRGBDObservationWrapper(env, rgb=True, depth=False, state=True)
+        if config.discrete:
+            env = DiscreteDockActions(env)
+        return CPUGymWrapper(env, record_metrics=True)
+
+    return thunk
+
+
+class DockVectorEnv:
+    """Vectorized MobileDock-v1 with torch in and out, on either backend."""
+
+    def __init__(self, config: EnvConfig, device: torch.device, seed: int = 0):
+        self.config, self.device, self.num_envs = config, device, config.num_envs
+        use_gpu = config.sim_backend == "physx_cuda" or (
+            config.sim_backend == "auto" and torch.cuda.is_available() and config.num_envs > 1
+        )
+        self.gpu = use_gpu
+        if use_gpu:
+            from mani_skill.utils.wrappers.flatten import FlattenRGBDObservationWrapper
+            from mani_skill.vector.wrappers.gymnasium import ManiSkillVectorEnv
+
+            import mani_dock  # noqa: F401
+            from mani_dock.task.actions import DiscreteDockActions
+
+            env = gym.make(
+                "MobileDock-v1",
+                num_envs=config.num_envs,
+                obs_mode="rgb",
+                sim_backend="physx_cuda",
+                reward_mode=config.reward_mode,
+                obstacles=config.obstacles,
+                detector=config.detector,
+                **config.env_kwargs,
+            )
+            env = FlattenRGBDObservationWrapper(env, rgb=True, depth=False, state=True)
+            if config.discrete:
+                env = DiscreteDockActions(env)
+            self.env = ManiSkillVectorEnv(
+                env, config.num_envs, auto_reset=True, record_metrics=True
+            )
+        else:
+            self.env = gym.vector.AsyncVectorEnv(
+                [_make_one(config, seed + i) for i in range(config.num_envs)],
+                context="forkserver",
+                autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
+            )
+        self.single_action_space = self.env.single_action_space
+        self.single_observation_space = self.env.single_observation_space
+
+    def _to_torch(self, obs) -> dict[str, torch.Tensor]:
+        return {
+            k: torch.as_tensor(np.asarray(v) if not torch.is_tensor(v) else v).to(self.device)
+            for k, v in obs.items()
+        }
+
+    def reset(self, seed: int):
+        obs, _ = self.env.reset(
+            seed=[seed + i for i in range(self.num_envs)] if not self.gpu else seed
+        )
+        return self._to_torch(obs)
+
+    def step(self, action: torch.Tensor):
+        act = action if self.gpu else action.cpu().numpy()
+        obs, reward, terminated, truncated, info = self.env.step(act)
+        out = dict(
+            obs=self._to_torch(obs),
+            reward=torch.as_tensor(
+                np.asarray(reward.cpu() if torch.is_tensor(reward) else reward), dtype=torch.float32
+            ).to(self.device),
+            terminated=torch.as_tensor(
+                np.asarray(terminated.cpu() if torch.is_tensor(terminated) else terminated)
+            ).to(self.device),
+            truncated=torch.as_tensor(
+                np.asarray(truncated.cpu() if torch.is_tensor(truncated) else truncated)
+            ).to(self.device),
+            episodes=self._finished(info),
+        )
+        return out
+
+    def _finished(self, info) -> list[dict]:
+        """Metrics of the episodes that ended this step: return, length, success, fail."""
+        done = []
+        if self.gpu:
+            if "final_info" in info:
+                mask = info["_final_info"]
+                ep = info["final_info"]["episode"]
+                for i in torch.nonzero(mask).flatten().tolist():
+                    done.append({k: float(v[i]) for k, v in ep.items()})
+            return done
+        final = info.get("final_info", {})
+        if "episode" in final:
+            for i in np.nonzero(final["_episode"])[0]:
+                done.append(
+                    {k: float(v[i]) for k, v in final["episode"].items() if not k.startswith("_")}
+                )
+        return done
+
+    def close(self):
+        self.env.close()

@@ -1,0 +1,283 @@
+"""PPO for MobileDock-v1 with the paper's shaped reward (or the sparse one), CleanRL style.
+
+    python -m mani_dock.ppo                       # shaped reward, oracle detector, CPU envs
+    python -m mani_dock.ppo --reward sparse       # the paper's plain-PPO baseline
+    python -m mani_dock.ppo --exp-name NAME --resume
+
+Writes runs/NAME/args.json, runs/NAME/ckpt.pt (everything to resume; written atomically) and
+TensorBoard logs with ManiSkill's names (charts/, losses/, eval/, time/).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+import tyro
+from torch import nn
+from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
+
+from mani_dock.learning.agent import DockingAgent
+from mani_dock.learning.envs import DockVectorEnv, EnvConfig
+
+
+@dataclass
+class Args:
+    exp_name: str = "ppo_shaped"
+    """run name: runs/<exp_name>/"""
+    seed: int = 0
+    reward: Literal["shaped", "sparse"] = "shaped"
+    """shaped: the paper's extrinsic reward + 1 on docking; sparse: + 1 on docking only"""
+    obstacles: int = 0
+    detector: str = "oracle"
+    """who finds the pattern for the reward and the observation"""
+    discrete: bool = False
+    """the paper's discrete actions instead of continuous [v, omega, d_tilt]"""
+    num_envs: int = 2
+    """parallel envs: processes on the CPU, or one batch on a GPU"""
+    num_steps: int = 256
+    """rollout length per env per iteration"""
+    total_timesteps: int = 300_000
+    learning_rate: float = 3e-4
+    anneal_lr: bool = True
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    num_minibatches: int = 4
+    update_epochs: int = 4
+    clip_coef: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    target_kl: float = 0.1
+    """stop an update early when the policy moved further than this"""
+    eval_every: int = 10
+    """iterations between evaluations (0: never)"""
+    eval_episodes: int = 4
+    runs_dir: Path = Path("runs")
+    resume: bool = False
+    device: str = "auto"
+    sim_backend: str = "auto"
+    env_kwargs: dict[str, int] = field(default_factory=dict)
+    """extra MobileDock-v1 kwargs, e.g. max_episode_steps for quick tests"""
+
+
+def save_atomic(path: Path, payload: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def evaluate(agent: DockingAgent, env: DockVectorEnv, episodes: int, seed: int, device) -> dict:
+    """Deterministic policy, `episodes` full episodes; ManiSkill's eval metrics."""
+    obs, results = env.reset(seed), []
+    while len(results) < episodes:
+        with torch.no_grad():
+            action, *_ = agent.act(obs, deterministic=True)
+        out = env.step(action)
+        obs = out["obs"]
+        results += out["episodes"]
+    return {k: float(np.mean([r[k] for r in results[:episodes]])) for k in results[0]}
+
+
+def main(args: Args) -> dict:
+    if args.num_envs <= 0 or args.num_steps <= 0 or args.total_timesteps <= 0:
+        raise SystemExit("--num-envs, --num-steps and --total-timesteps must be positive")
+    batch = args.num_envs * args.num_steps
+    if batch % args.num_minibatches:
+        raise SystemExit(
+            f"num_envs * num_steps ({batch}) must divide into {args.num_minibatches} minibatches"
+        )
+    run = args.runs_dir / args.exp_name
+    ckpt_path = run / "ckpt.pt"
+    if ckpt_path.exists() and not args.resume:
+        raise SystemExit(
+            f"{run} already has a run: pass --resume to continue it, or a new --exp-name"
+        )
+    if args.resume and not ckpt_path.exists():
+        raise SystemExit(f"--resume: {ckpt_path} does not exist")
+    device = torch.device(
+        "cuda"
+        if args.device == "auto" and torch.cuda.is_available()
+        else ("cpu" if args.device == "auto" else args.device)
+    )
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    state = None
+    if args.resume:  # check the run before starting any env
+        state = torch.load(ckpt_path, map_location=device, weights_only=True)
+        for key in ("reward", "discrete", "num_envs", "num_steps", "obstacles", "detector"):
+            if state["args"][key] != str(getattr(args, key)):
+                raise SystemExit(f"--resume: this run was made with {key}={state['args'][key]}")
+
+    config = EnvConfig(
+        num_envs=args.num_envs,
+        obstacles=args.obstacles,
+        detector=args.detector,
+        discrete=args.discrete,
+        reward_mode="normalized_dense" if args.reward == "shaped" else "sparse",
+        sim_backend=args.sim_backend,
+        env_kwargs=dict(args.env_kwargs),
+    )
+    envs = DockVectorEnv(config, device, seed=args.seed)
+    eval_envs = (
+        DockVectorEnv(
+            EnvConfig(**{**asdict(config), "num_envs": 1}), device, seed=10**6 + args.seed
+        )
+        if args.eval_every
+        else None
+    )
+    obs_space = envs.single_observation_space
+    image_hw = tuple(obs_space["rgb"].shape[:2])
+    agent = DockingAgent(image_hw, obs_space["state"].shape[0], envs.single_action_space).to(device)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
+    iterations = args.total_timesteps // batch
+    start_iteration, global_step = 0, 0
+    if state is not None:
+        shapes = dict(rgb=list(obs_space["rgb"].shape), state=list(obs_space["state"].shape))
+        if state["obs_shapes"] != shapes:
+            raise SystemExit(
+                f"--resume: checkpoint observations {state['obs_shapes']} != env's {shapes}"
+            )
+        agent.load_state_dict(state["agent"])
+        optimizer.load_state_dict(state["optimizer"])
+        start_iteration, global_step = state["iteration"], state["global_step"]
+        torch.set_rng_state(state["torch_rng"])
+        print(f"resuming {run} at iteration {start_iteration} ({global_step} steps)", flush=True)
+    else:
+        run.mkdir(parents=True, exist_ok=True)
+        (run / "args.json").write_text(
+            json.dumps({k: str(v) for k, v in asdict(args).items()}, indent=1)
+        )
+    writer = SummaryWriter(str(run), purge_step=global_step)
+
+    n, t_len = args.num_envs, args.num_steps
+    rgb_buf = torch.zeros((t_len, n, *obs_space["rgb"].shape), dtype=torch.uint8, device=device)
+    state_buf = torch.zeros((t_len, n, obs_space["state"].shape[0]), device=device)
+    act_shape = envs.single_action_space.shape
+    actions = torch.zeros((t_len, n, *act_shape), device=device)
+    logprobs, rewards, dones, values = (torch.zeros((t_len, n), device=device) for _ in range(4))
+    obs = envs.reset(
+        args.seed + start_iteration * 7919
+    )  # a fresh, reproducible start on resume too
+    next_done = torch.zeros(n, device=device)
+    recent: list[dict] = []
+    bar = tqdm(
+        range(start_iteration, iterations), initial=start_iteration, total=iterations, unit="it"
+    )
+    t0 = time.perf_counter()
+    for iteration in bar:
+        if args.anneal_lr:
+            optimizer.param_groups[0]["lr"] = args.learning_rate * (1 - iteration / iterations)
+        for step in range(t_len):
+            rgb_buf[step], state_buf[step], dones[step] = obs["rgb"], obs["state"], next_done
+            with torch.no_grad():
+                action, logp, _, value = agent.act(obs)
+            actions[step], logprobs[step], values[step] = action, logp, value
+            out = envs.step(action)
+            obs, rewards[step] = out["obs"], out["reward"]
+            next_done = (out["terminated"] | out["truncated"]).float()
+            for ep in out["episodes"]:
+                recent = (recent + [ep])[-50:]
+                for key in ("return", "episode_len", "success_once", "fail_once"):
+                    if key in ep:
+                        writer.add_scalar(f"train/{key}", ep[key], global_step)
+            global_step += n
+        with torch.no_grad():  # generalized advantage estimation
+            next_value = agent.value(obs)
+            advantages = torch.zeros_like(rewards)
+            last = torch.zeros(n, device=device)
+            for t in reversed(range(t_len)):
+                not_done = 1.0 - (next_done if t == t_len - 1 else dones[t + 1])
+                following = next_value if t == t_len - 1 else values[t + 1]
+                delta = rewards[t] + args.gamma * following * not_done - values[t]
+                last = delta + args.gamma * args.gae_lambda * not_done * last
+                advantages[t] = last
+            returns = advantages + values
+        b_rgb, b_state = rgb_buf.flatten(0, 1), state_buf.flatten(0, 1)
+        b_actions, b_logprobs = actions.flatten(0, 1), logprobs.flatten(0, 1)
+        b_adv, b_returns, b_values = advantages.flatten(), returns.flatten(), values.flatten()
+        mb = batch // args.num_minibatches
+        clipfracs = []
+        for _ in range(args.update_epochs):
+            order = torch.randperm(batch, device=device)
+            for start in range(0, batch, mb):
+                idx = order[start : start + mb]
+                _, newlogp, entropy, newvalue = agent.act(
+                    {"rgb": b_rgb[idx], "state": b_state[idx]},
+                    b_actions[idx].long() if args.discrete else b_actions[idx],
+                )
+                logratio = newlogp - b_logprobs[idx]
+                ratio = logratio.exp()
+                with torch.no_grad():
+                    approx_kl = ((ratio - 1) - logratio).mean()
+                    clipfracs.append(((ratio - 1.0).abs() > args.clip_coef).float().mean().item())
+                adv = b_adv[idx]
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                pg_loss = torch.max(
+                    -adv * ratio, -adv * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)
+                ).mean()
+                v_loss = 0.5 * ((newvalue - b_returns[idx]) ** 2).mean()
+                loss = pg_loss - args.ent_coef * entropy.mean() + args.vf_coef * v_loss
+                optimizer.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
+                optimizer.step()
+            if args.target_kl and approx_kl > args.target_kl:
+                break
+        var_y = b_returns.var()
+        explained = float("nan") if var_y == 0 else 1 - (b_returns - b_values).var() / var_y
+        writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], global_step)
+        writer.add_scalar("losses/value_loss", v_loss.item(), global_step)
+        writer.add_scalar("losses/policy_loss", pg_loss.item(), global_step)
+        writer.add_scalar("losses/entropy", entropy.mean().item(), global_step)
+        writer.add_scalar("losses/approx_kl", approx_kl.item(), global_step)
+        writer.add_scalar("losses/clipfrac", float(np.mean(clipfracs)), global_step)
+        writer.add_scalar("losses/explained_variance", float(explained), global_step)
+        sps = (global_step - start_iteration * batch) / (time.perf_counter() - t0)
+        writer.add_scalar("time/steps_per_s", sps, global_step)
+        success = np.mean([r["success_once"] for r in recent]) if recent else float("nan")
+        bar.set_postfix(steps=global_step, sps=f"{sps:.0f}", success=f"{success:.2f}")
+        if eval_envs is not None and (iteration + 1) % args.eval_every == 0:
+            metrics = evaluate(agent, eval_envs, args.eval_episodes, 10**6 + iteration, device)
+            for key, value in metrics.items():
+                writer.add_scalar(f"eval/{key}", value, global_step)
+            print(
+                json.dumps(dict(iteration=iteration + 1, global_step=global_step, **metrics)),
+                flush=True,
+            )
+        save_atomic(
+            ckpt_path,
+            dict(
+                agent=agent.state_dict(),
+                optimizer=optimizer.state_dict(),
+                iteration=iteration + 1,
+                global_step=global_step,
+                torch_rng=torch.get_rng_state(),
+                args={k: str(v) for k, v in asdict(args).items()},
+                obs_shapes=dict(
+                    rgb=list(obs_space["rgb"].shape), state=list(obs_space["state"].shape)
+                ),
+            ),
+        )
+    writer.close()
+    envs.close()
+    if eval_envs is not None:
+        eval_envs.close()
+    summary = dict(run=str(run), global_step=global_step, iterations=iterations)
+    print(json.dumps(summary))
+    return summary
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
+    sys.exit(0)
