@@ -128,14 +128,9 @@ def main(args: Args) -> dict:
         sim_backend=args.sim_backend,
         env_kwargs=dict(args.env_kwargs),
     )
-    envs = DockVectorEnv(config, device, seed=args.seed)
-    eval_envs = (
-        DockVectorEnv(
-            EnvConfig(**{**asdict(config), "num_envs": 1}), device, seed=10**6 + args.seed
-        )
-        if args.eval_every
-        else None
-    )
+    envs = DockVectorEnv(config, device)
+    eval_config = EnvConfig(**{**asdict(config), "num_envs": 1})
+    eval_envs = DockVectorEnv(eval_config, device) if args.eval_every else None
     obs_space = envs.single_observation_space
     image_hw = tuple(obs_space["rgb"].shape[:2])
     agent = DockingAgent(image_hw, obs_space["state"].shape[0], envs.single_action_space).to(device)

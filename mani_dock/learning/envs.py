@@ -30,28 +30,33 @@ class EnvConfig:
     env_kwargs: dict = field(default_factory=dict)
 
 
-def _make_one(config: EnvConfig, seed: int):
-    """A single-env constructor for a worker process (imports mani_dock there)."""
+def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
+    """MobileDock-v1 with flattened {"rgb", "state"} observations (and discrete actions)."""
+    from mani_skill.utils.wrappers.flatten import FlattenRGBDObservationWrapper
+
+    import mani_dock  # noqa: F401  (also inside worker processes)
+    from mani_dock.task.actions import DiscreteDockActions
+
+    env = gym.make(
+        "MobileDock-v1",
+        obs_mode="rgb",
+        reward_mode=config.reward_mode,
+        obstacles=config.obstacles,
+        detector=config.detector,
+        **make_kwargs,
+        **config.env_kwargs,
+    )
+    env = FlattenRGBDObservationWrapper(env, rgb=True, depth=False, state=True)
+    return DiscreteDockActions(env) if config.discrete else env
+
+
+def _cpu_env(config: EnvConfig):
+    """A constructor of one CPU env for a worker process."""
 
     def thunk():
-        from mani_skill.utils.wrappers.flatten import FlattenRGBDObservationWrapper
         from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 
-        import mani_dock  # noqa: F401
-        from mani_dock.task.actions import DiscreteDockActions
-
-        env = gym.make(
-            "MobileDock-v1",
-            obs_mode="rgb",
-            reward_mode=config.reward_mode,
-            obstacles=config.obstacles,
-            detector=config.detector,
-            **config.env_kwargs,
-        )
-        env = FlattenRGBDObservationWrapper(env, rgb=True, depth=False, state=True)
-        if config.discrete:
-            env = DiscreteDockActions(env)
-        return CPUGymWrapper(env, record_metrics=True)
+        return CPUGymWrapper(_dock_env(config), record_metrics=True)
 
     return thunk
 
@@ -59,38 +64,21 @@ def _make_one(config: EnvConfig, seed: int):
 class DockVectorEnv:
     """Vectorized MobileDock-v1 with torch in and out, on either backend."""
 
-    def __init__(self, config: EnvConfig, device: torch.device, seed: int = 0):
+    def __init__(self, config: EnvConfig, device: torch.device):
         self.config, self.device, self.num_envs = config, device, config.num_envs
-        use_gpu = config.sim_backend == "physx_cuda" or (
+        self.gpu = config.sim_backend == "physx_cuda" or (
             config.sim_backend == "auto" and torch.cuda.is_available() and config.num_envs > 1
         )
-        self.gpu = use_gpu
-        if use_gpu:
-            from mani_skill.utils.wrappers.flatten import FlattenRGBDObservationWrapper
+        if self.gpu:
             from mani_skill.vector.wrappers.gymnasium import ManiSkillVectorEnv
 
-            import mani_dock  # noqa: F401
-            from mani_dock.task.actions import DiscreteDockActions
-
-            env = gym.make(
-                "MobileDock-v1",
-                num_envs=config.num_envs,
-                obs_mode="rgb",
-                sim_backend="physx_cuda",
-                reward_mode=config.reward_mode,
-                obstacles=config.obstacles,
-                detector=config.detector,
-                **config.env_kwargs,
-            )
-            env = FlattenRGBDObservationWrapper(env, rgb=True, depth=False, state=True)
-            if config.discrete:
-                env = DiscreteDockActions(env)
+            env = _dock_env(config, num_envs=config.num_envs, sim_backend="physx_cuda")
             self.env = ManiSkillVectorEnv(
                 env, config.num_envs, auto_reset=True, record_metrics=True
             )
         else:
             self.env = gym.vector.AsyncVectorEnv(
-                [_make_one(config, seed + i) for i in range(config.num_envs)],
+                [_cpu_env(config) for _ in range(config.num_envs)],
                 context="forkserver",
                 autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
             )

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict
 from typing import Any
 
 import numpy as np
@@ -584,20 +583,3 @@ class MobileDockEnv(BaseEnv):
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
         """Equal to the dense reward: eq. 3 is normalized by Max_s already (returns <= ~2)."""
         return self.compute_dense_reward(obs, action, info)
-
-    def task_config(self) -> dict:
-        """The task's settings, for logs and checkpoints."""
-        return dict(
-            obstacles=self.num_obstacles,
-            furniture=self.num_furniture,
-            start_distance=self.start_distance,
-            start_bearing=self.start_bearing,
-            start_heading=self.start_heading,
-            start_tilt=self.start_tilt,
-            success_distance=self.success_distance,
-            success_heading=self.success_heading,
-            head_camera=asdict(self.head_camera),
-            lidar=asdict(self.lidar),
-            pattern=asdict(self.pattern_spec),
-            station=asdict(self.station_spec),
-        )
