@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -28,6 +27,7 @@ from tqdm import tqdm
 
 from mani_dock.learning.agent import DockingAgent
 from mani_dock.learning.envs import DockVectorEnv, EnvConfig
+from mani_dock.runs import check_run_folder, pick_device, seed_everything
 
 
 @dataclass
@@ -98,20 +98,9 @@ def main(args: Args) -> dict:
         )
     run = args.runs_dir / args.exp_name
     ckpt_path = run / "ckpt.pt"
-    if ckpt_path.exists() and not args.resume:
-        raise SystemExit(
-            f"{run} already has a run: pass --resume to continue it, or a new --exp-name"
-        )
-    if args.resume and not ckpt_path.exists():
-        raise SystemExit(f"--resume: {ckpt_path} does not exist")
-    device = torch.device(
-        "cuda"
-        if args.device == "auto" and torch.cuda.is_available()
-        else ("cpu" if args.device == "auto" else args.device)
-    )
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
+    check_run_folder(ckpt_path, args.resume, "a new --exp-name")
+    device = pick_device(args.device)
+    seed_everything(args.seed)
     state = None
     if args.resume:  # check the run before starting any env
         state = torch.load(ckpt_path, map_location=device, weights_only=True)

@@ -30,6 +30,7 @@ from mani_dock.perception.coco import write_json_atomic
 from mani_dock.perception.data import PatternDataset, collate, eval_transforms, train_transforms
 from mani_dock.perception.metrics import coco_map, predict
 from mani_dock.perception.model import ARCHS, build_model, save_checkpoint
+from mani_dock.runs import check_run_folder, pick_device, seed_everything
 
 
 @dataclass
@@ -157,22 +158,11 @@ def main(args: Args) -> dict:
     train_set = PatternDataset(args.data, "train", train_transforms())
     val_set = PatternDataset(args.data, args.val_split, eval_transforms())
     last = args.out / "last.pt"
-    if last.exists() and not args.resume:
-        raise SystemExit(
-            f"{args.out} already has a run: pass --resume to continue it, or pick another --out"
-        )
-    if args.resume and not last.exists():
-        raise SystemExit(f"--resume: {last} does not exist")
-    device = torch.device(
-        "cuda"
-        if args.device == "auto" and torch.cuda.is_available()
-        else ("cpu" if args.device == "auto" else args.device)
-    )
+    check_run_folder(last, args.resume, "pick another --out")
+    device = pick_device(args.device)
     if args.threads:
         torch.set_num_threads(args.threads)
-    torch.manual_seed(args.seed)
-    np.random.seed(args.seed)
-    random.seed(args.seed)
+    seed_everything(args.seed)
 
     state = None
     if args.resume:

@@ -198,8 +198,8 @@ class MobileDockEnv(BaseEnv):
         if reconfiguration_freq is None:
             # one CPU env: a new room every episode (cheap with primitives); GPU: keep the batch
             reconfiguration_freq = 1 if num_envs == 1 else 0
-        camera, pixel, weight = beam_pixel_lookup(self.lidar)
-        self._beam_lookup = (camera, pixel, weight)
+        self._beam_lookup = beam_pixel_lookup(self.lidar)  # numpy; torch copies made once below
+        self._beam_lookup_torch: dict[str, tuple[torch.Tensor, ...]] = {}
         self._pending_lidar: torch.Tensor | None = None
         super().__init__(
             *args,
@@ -438,11 +438,17 @@ class MobileDockEnv(BaseEnv):
         ]
         # each strip: (N, 1, W, 3) int16 millimetres in the camera's OpenGL frame
         pixel_ranges = torch.stack([strip_ranges(s[:, 0]) for s in strips], 1)
-        camera, pixel, weight = (
-            torch.as_tensor(a, device=pixel_ranges.device) for a in self._beam_lookup
-        )
+        key = str(pixel_ranges.device)
+        if key not in self._beam_lookup_torch:
+            camera, pixel, weight = self._beam_lookup
+            self._beam_lookup_torch[key] = (
+                torch.as_tensor(camera, device=pixel_ranges.device),
+                torch.as_tensor(pixel, device=pixel_ranges.device),
+                torch.as_tensor(weight, device=pixel_ranges.device).float(),
+            )
+        camera, pixel, weight = self._beam_lookup_torch[key]
         return resample_beams(
-            pixel_ranges, camera, pixel, weight.float(), self.lidar.min_range, self.lidar.max_range
+            pixel_ranges, camera, pixel, weight, self.lidar.min_range, self.lidar.max_range
         ).to(self.device)
 
     def _sense(self, head_textures: dict[str, bool] | None, apply_texture_transforms: bool = True):
