@@ -19,6 +19,8 @@ import cv2
 import numpy as np
 import torch
 
+from mani_dock.task.scene import PatternSpec
+
 DETECTION_DIM = 6  # found, cx/W, cy/H, w/W, h/H, score
 
 
@@ -140,9 +142,17 @@ class OracleDetector:
 class CircleRowGeometry:
     """Shape ratios of the pattern, from which a circle triplet implies the board's box."""
 
-    board_width_per_spacing: float = 0.34 / 0.11
-    board_height_per_radius: float = 0.14 / 0.04
-    spacing_per_radius: float = 0.11 / 0.04
+    board_width_per_spacing: float
+    board_height_per_radius: float
+    spacing_per_radius: float
+
+    @classmethod
+    def of(cls, pattern: PatternSpec) -> CircleRowGeometry:
+        return cls(
+            pattern.board_width / pattern.circle_spacing,
+            pattern.board_height / pattern.circle_radius,
+            pattern.circle_spacing / pattern.circle_radius,
+        )
 
 
 class ClassicalDetector:
@@ -160,7 +170,7 @@ class ClassicalDetector:
         min_circularity: float = 0.55,
         min_area: float = 3.0,
     ):
-        self.geometry = geometry or CircleRowGeometry()
+        self.geometry = geometry or CircleRowGeometry.of(PatternSpec())
         self.block_size, self.offset = block_size, offset
         self.min_circularity, self.min_area = min_circularity, min_area
 
