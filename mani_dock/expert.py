@@ -2,8 +2,10 @@
 knows the true poses of, drives to a staging pose in front of the station, aligns, drives in.
 
     python -m mani_dock.expert --episodes 20 --obstacles 2 --seed 0
+    python -m mani_dock.expert --episodes 20 --record data/demos/expert.npz   # for PPO + BC
 
-It proves the task is solvable and its success detection real, and records demonstrations.
+It proves the task is solvable and its success detection real, and records demonstrations
+(`--record`: the observations PPO sees and the expert's actions, docked episodes only).
 Prints a line per episode and, last, a JSON summary.
 """
 
@@ -14,6 +16,7 @@ import math
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -21,6 +24,8 @@ import torch
 import tyro
 
 import mani_dock  # noqa: F401  (registers MobileDock-v1)
+from mani_dock.learning.demos import save_demos
+from mani_dock.learning.envs import EnvConfig, _dock_env
 from mani_dock.planning import OccupancyGrid, astar
 from mani_dock.task.dock_env import MobileDockEnv
 from mani_dock.task.robot import Giraff
@@ -139,10 +144,14 @@ class Args:
     """furniture pieces in each room"""
     obs_mode: str = "state"
     """observation mode of the env (the expert reads true poses; 'state' renders least)"""
+    record: Path | None = None
+    """write demonstrations here (.npz) in PPO's observation format (rgb + state, oracle
+    detector); --obs-mode is then PPO's"""
 
 
-def run_episode(env: gym.Env, expert: DockingExpert, seed: int) -> dict:
-    env.reset(seed=seed)
+def run_episode(env: gym.Env, expert: DockingExpert, seed: int, trace: list | None = None) -> dict:
+    """One task; with `trace`, append (obs, action) of every step to it."""
+    obs, _ = env.reset(seed=seed)
     expert.reset()
     u = expert.env
     start = u.agent.base_pose_2d[0]
@@ -156,7 +165,10 @@ def run_episode(env: gym.Env, expert: DockingExpert, seed: int) -> dict:
         obstacles_placed=int(u.obstacles_placed[0]),
     )
     while True:
-        _, _, terminated, truncated, info = env.step(expert.act())
+        action = expert.act()
+        if trace is not None:
+            trace.append((obs, action))
+        obs, _, terminated, truncated, info = env.step(action)
         result["steps"] += 1
         if bool(terminated) or bool(truncated):
             result["success"] = bool(info["success"])
@@ -169,19 +181,28 @@ def run_episode(env: gym.Env, expert: DockingExpert, seed: int) -> dict:
 def main(args: Args) -> dict:
     if args.episodes <= 0:
         raise SystemExit(f"--episodes must be positive, got {args.episodes}")
-    env = gym.make(
-        "MobileDock-v1",
-        obs_mode=args.obs_mode,
-        obstacles=args.obstacles,
-        furniture=args.furniture,
-        detector="none",  # the expert reads true poses: no need to render the head camera
-        reward_mode="sparse",
-    )
+    if args.record is not None and args.record.suffix != ".npz":
+        raise SystemExit(f"--record {args.record}: demonstrations are written as .npz")
+    if args.record is not None:
+        config = EnvConfig(num_envs=1, obstacles=args.obstacles, detector="oracle")
+        env = _dock_env(config, furniture=args.furniture)
+    else:
+        env = gym.make(
+            "MobileDock-v1",
+            obs_mode=args.obs_mode,
+            obstacles=args.obstacles,
+            furniture=args.furniture,
+            detector="none",  # the expert reads true poses: no need to render the head camera
+            reward_mode="sparse",
+        )
     expert = DockingExpert(env.unwrapped)
-    results = []
+    results, demos = [], []
     t0 = time.time()
     for i in range(args.episodes):
-        r = run_episode(env, expert, args.seed + i)
+        trace = [] if args.record is not None else None
+        r = run_episode(env, expert, args.seed + i, trace)
+        if trace and r["success"]:
+            demos += trace
         results.append(r)
         rate = sum(x["success"] for x in results) / len(results)
         print(
@@ -192,6 +213,25 @@ def main(args: Args) -> dict:
             flush=True,
         )
     env.close()
+    if args.record is not None:
+        if not demos:
+            raise SystemExit("no docked episode to record")
+        save_demos(
+            args.record,
+            rgb=torch.cat([o["rgb"] for o, _ in demos]).cpu().numpy(),
+            state=torch.cat([o["state"] for o, _ in demos]).cpu().numpy(),
+            actions=np.stack([a for _, a in demos]),
+            meta=dict(
+                episodes=sum(r["success"] for r in results),
+                seed=args.seed,
+                obstacles=args.obstacles,
+                obs_shapes=dict(
+                    rgb=list(demos[0][0]["rgb"].shape[1:]),
+                    state=list(demos[0][0]["state"].shape[1:]),
+                ),
+            ),
+        )
+        print(f"recorded {len(demos)} steps to {args.record}", flush=True)
     wins = [r for r in results if r["success"]]
     summary = dict(
         episodes=len(results),

@@ -2,10 +2,13 @@
 
     python -m mani_dock.ppo                       # shaped reward, oracle detector, CPU envs
     python -m mani_dock.ppo --reward sparse       # the paper's plain-PPO baseline
+    python -m mani_dock.ppo --reward sparse --bc-demos data/demos/expert.npz --bc-coef 0.5
     python -m mani_dock.ppo --exp-name NAME --resume
 
-Writes runs/NAME/args.json, runs/NAME/ckpt.pt (everything to resume; written atomically) and
-TensorBoard logs with ManiSkill's names (charts/, losses/, eval/, time/).
+Writes runs/NAME/args.json, runs/NAME/ckpt.pt (everything to resume), runs/NAME/policy.pt (the
+policy alone, for `mani_dock.evaluate`), both written atomically, videos of the evaluation
+episodes in runs/NAME/videos and TensorBoard logs with ManiSkill's names (charts/, losses/,
+train/, eval/, time/).
 """
 
 from __future__ import annotations
@@ -26,8 +29,11 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from mani_dock.learning.agent import DockingAgent
+from mani_dock.learning.demos import load_demos, to_branches
 from mani_dock.learning.envs import DockVectorEnv, EnvConfig
+from mani_dock.learning.policies import policy_payload
 from mani_dock.runs import check_run_folder, pick_device, seed_everything
+from mani_dock.task.actions import DEFAULT_STEPS
 
 
 @dataclass
@@ -42,9 +48,9 @@ class Args:
     """who finds the pattern for the reward and the observation"""
     discrete: bool = False
     """the paper's discrete actions instead of continuous [v, omega, d_tilt]"""
-    num_envs: int = 2
-    """parallel envs: processes on the CPU, or one batch on a GPU"""
-    num_steps: int = 256
+    num_envs: int = 4
+    """parallel envs: processes on the CPU (4 beat 2 on a 2-core machine), or one GPU batch"""
+    num_steps: int = 128
     """rollout length per env per iteration"""
     total_timesteps: int = 300_000
     learning_rate: float = 3e-4
@@ -59,9 +65,15 @@ class Args:
     max_grad_norm: float = 0.5
     target_kl: float = 0.1
     """stop an update early when the policy moved further than this"""
-    eval_every: int = 10
+    eval_every: int = 40
     """iterations between evaluations (0: never)"""
     eval_episodes: int = 4
+    capture_video: bool = True
+    """record the evaluation episodes (ManiSkill's RecordEpisode) in runs/<exp_name>/videos"""
+    bc_demos: Path | None = None
+    """expert demonstrations (python -m mani_dock.expert --record PATH) for PPO + BC"""
+    bc_coef: float = 0.0
+    """weight of the behaviour-cloning loss added to every PPO minibatch (ML-Agents' strength)"""
     runs_dir: Path = Path("runs")
     resume: bool = False
     device: str = "auto"
@@ -96,6 +108,10 @@ def main(args: Args) -> dict:
         raise SystemExit(
             f"num_envs * num_steps ({batch}) must divide into {args.num_minibatches} minibatches"
         )
+    if (args.bc_demos is None) != (args.bc_coef == 0):
+        raise SystemExit("behaviour cloning needs both --bc-demos PATH and --bc-coef > 0")
+    if args.bc_coef < 0:
+        raise SystemExit(f"--bc-coef must be >= 0, got {args.bc_coef}")
     run = args.runs_dir / args.exp_name
     ckpt_path = run / "ckpt.pt"
     check_run_folder(ckpt_path, args.resume, "a new --exp-name")
@@ -104,9 +120,11 @@ def main(args: Args) -> dict:
     state = None
     if args.resume:  # check the run before starting any env
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
-        for key in ("reward", "discrete", "num_envs", "num_steps", "obstacles", "detector"):
-            if state["args"][key] != str(getattr(args, key)):
+        keys = ("reward", "discrete", "num_envs", "num_steps", "obstacles", "detector", "bc_coef")
+        for key in keys + ("bc_demos",):
+            if state["args"].get(key, str(getattr(Args(), key))) != str(getattr(args, key)):
                 raise SystemExit(f"--resume: this run was made with {key}={state['args'][key]}")
+    demos = load_demos(args.bc_demos, device) if args.bc_demos is not None else None
 
     config = EnvConfig(
         num_envs=args.num_envs,
@@ -118,16 +136,29 @@ def main(args: Args) -> dict:
         env_kwargs=dict(args.env_kwargs),
     )
     envs = DockVectorEnv(config, device)
-    eval_config = EnvConfig(**{**asdict(config), "num_envs": 1})
+    eval_config = EnvConfig(
+        **{
+            **asdict(config),
+            "num_envs": 1,
+            "video_dir": str(run / "videos") if args.capture_video else None,
+        }
+    )
     eval_envs = DockVectorEnv(eval_config, device) if args.eval_every else None
     obs_space = envs.single_observation_space
     image_hw = tuple(obs_space["rgb"].shape[:2])
     agent = DockingAgent(image_hw, obs_space["state"].shape[0], envs.single_action_space).to(device)
+    shapes = dict(rgb=list(obs_space["rgb"].shape), state=list(obs_space["state"].shape))
+    if demos is not None:
+        if demos["meta"]["obs_shapes"] != shapes:
+            raise SystemExit(
+                f"--bc-demos observations {demos['meta']['obs_shapes']} != the env's {shapes}"
+            )
+        if args.discrete:
+            demos["actions"] = to_branches(demos["actions"], torch.tensor(DEFAULT_STEPS))
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
     iterations = args.total_timesteps // batch
     start_iteration, global_step = 0, 0
     if state is not None:
-        shapes = dict(rgb=list(obs_space["rgb"].shape), state=list(obs_space["state"].shape))
         if state["obs_shapes"] != shapes:
             raise SystemExit(
                 f"--resume: checkpoint observations {state['obs_shapes']} != env's {shapes}"
@@ -160,6 +191,7 @@ def main(args: Args) -> dict:
     )
     t0 = time.perf_counter()
     for iteration in bar:
+        t_rollout = time.perf_counter()
         if args.anneal_lr:
             optimizer.param_groups[0]["lr"] = args.learning_rate * (1 - iteration / iterations)
         for step in range(t_len):
@@ -176,6 +208,7 @@ def main(args: Args) -> dict:
                     if key in ep:
                         writer.add_scalar(f"train/{key}", ep[key], global_step)
             global_step += n
+        t_update = time.perf_counter()
         with torch.no_grad():  # generalized advantage estimation
             next_value = agent.value(obs)
             advantages = torch.zeros_like(rewards)
@@ -212,6 +245,12 @@ def main(args: Args) -> dict:
                 ).mean()
                 v_loss = 0.5 * ((newvalue - b_returns[idx]) ** 2).mean()
                 loss = pg_loss - args.ent_coef * entropy.mean() + args.vf_coef * v_loss
+                if demos is not None:
+                    d = torch.randint(len(demos["actions"]), (mb,), device=device)
+                    bc_loss = agent.bc_loss(
+                        {"rgb": demos["rgb"][d], "state": demos["state"][d]}, demos["actions"][d]
+                    )
+                    loss = loss + args.bc_coef * bc_loss
                 optimizer.zero_grad()
                 loss.backward()
                 nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
@@ -227,6 +266,11 @@ def main(args: Args) -> dict:
         writer.add_scalar("losses/approx_kl", approx_kl.item(), global_step)
         writer.add_scalar("losses/clipfrac", float(np.mean(clipfracs)), global_step)
         writer.add_scalar("losses/explained_variance", float(explained), global_step)
+        if demos is not None:
+            writer.add_scalar("losses/bc_loss", bc_loss.item(), global_step)
+        writer.add_scalar("time/rollout_time", t_update - t_rollout, global_step)
+        writer.add_scalar("time/update_time", time.perf_counter() - t_update, global_step)
+        writer.add_scalar("time/rollout_fps", batch / (t_update - t_rollout), global_step)
         sps = (global_step - start_iteration * batch) / (time.perf_counter() - t0)
         writer.add_scalar("time/steps_per_s", sps, global_step)
         success = np.mean([r["success_once"] for r in recent]) if recent else float("nan")
@@ -239,6 +283,8 @@ def main(args: Args) -> dict:
                 json.dumps(dict(iteration=iteration + 1, global_step=global_step, **metrics)),
                 flush=True,
             )
+        saved_args = {k: str(v) for k, v in asdict(args).items()}
+        save_atomic(run / "policy.pt", policy_payload(agent, saved_args, shapes))
         save_atomic(
             ckpt_path,
             dict(
@@ -247,10 +293,8 @@ def main(args: Args) -> dict:
                 iteration=iteration + 1,
                 global_step=global_step,
                 torch_rng=torch.get_rng_state(),
-                args={k: str(v) for k, v in asdict(args).items()},
-                obs_shapes=dict(
-                    rgb=list(obs_space["rgb"].shape), state=list(obs_space["state"].shape)
-                ),
+                args=saved_args,
+                obs_shapes=shapes,
             ),
         )
     writer.close()

@@ -171,11 +171,13 @@ def test_driving_into_furniture_fails():
     piece.set_pose(Pose.create_from_pq(ahead, torch.tensor([[1.0, 0, 0, 0]])))
     failed = False
     for _ in range(40):
-        _, _, terminated, _, info = env.step(np.array([0.5, 0.0, 0.0], np.float32))
+        _, reward, terminated, _, info = env.step(np.array([0.5, 0.0, 0.0], np.float32))
         if bool(terminated):
             failed = bool(info["fail"])
             break
     assert failed and not bool(info["success"])
+    # the crash costs the collision penalty on top of the shaped term (at most 1/Max_s)
+    assert -1.0 - 1.01e-3 <= float(reward) <= -1.0 + 1.01e-3
     env.close()
 
 
@@ -221,6 +223,7 @@ def test_gym_make_with_module_prefix_needs_no_import():
         (dict(control_mode="pd_ee_delta_pose"), "control_mode"),
         (dict(obstacles=-1), "obstacles"),
         (dict(lidar_beams=1), "lidar_beams"),
+        (dict(collision_penalty=-1.0), "collision_penalty"),
     ],
 )
 def test_bad_input_names_the_parameter(kwargs, word):

@@ -45,3 +45,43 @@ def test_ppo_rejects_bad_options(tmp_path):
         main(_args(tmp_path, num_steps=7, num_minibatches=4))
     with pytest.raises(SystemExit, match="does not exist"):
         main(_args(tmp_path, exp_name="none", resume=True))
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    from mani_dock.expert import Args as ExpertArgs
+    from mani_dock.expert import main as expert_main
+
+    path = tmp_path_factory.mktemp("demos") / "expert.npz"
+    expert_main(ExpertArgs(episodes=1, seed=1, furniture=0, record=path))
+    return path
+
+
+def test_ppo_with_behaviour_cloning_and_its_policy_evaluates(tmp_path, demos):
+    from mani_dock.evaluate import Args as EvalArgs
+    from mani_dock.evaluate import main as evaluate
+    from mani_dock.learning.demos import load_demos
+
+    data = load_demos(demos)
+    assert len(data["actions"]) > 50 and data["rgb"].dtype == torch.uint8
+    main(_args(tmp_path, reward="sparse", bc_demos=demos, bc_coef=0.5, eval_every=0))
+    policy = tmp_path / "tiny" / "policy.pt"
+    summary = evaluate(
+        EvalArgs(checkpoint=policy, episodes=1, time_limit_s=1.0, out=tmp_path / "e")
+    )
+    assert summary["episodes"] == 1 and summary["policy"] == "ppo"
+    state = torch.load(policy, weights_only=True)
+    state["obs_shapes"]["state"] = [3]
+    torch.save(state, tmp_path / "other.pt")
+    with pytest.raises(SystemExit, match="trained on observations"):
+        evaluate(EvalArgs(checkpoint=tmp_path / "other.pt", episodes=1, out=tmp_path / "f"))
+
+
+def test_behaviour_cloning_options_are_checked(tmp_path, demos):
+    with pytest.raises(SystemExit, match="--bc-demos"):
+        main(_args(tmp_path, bc_coef=0.5))
+    with pytest.raises(SystemExit, match="--bc-demos"):
+        main(_args(tmp_path, bc_demos=demos))
+    with pytest.raises(SystemExit, match="does not exist"):
+        main(_args(tmp_path, bc_demos=tmp_path / "none.npz", bc_coef=0.5))
+    assert not (tmp_path / "tiny").exists()

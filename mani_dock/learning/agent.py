@@ -76,6 +76,20 @@ class DockingAgent(nn.Module):
         mean = self.action_center + self.action_scale * torch.tanh(self.actor(h))
         return Normal(mean, self.action_scale * self.log_std.exp())
 
+    def bc_loss(self, obs, actions: torch.Tensor) -> torch.Tensor:
+        """Behaviour cloning towards demonstrated actions, as ML-Agents does it: squared error of
+        the policy's mean in units of the action range (continuous), cross-entropy over the
+        branches (discrete: `actions` holds branch indices)."""
+        h = self.features(obs)
+        if self.discrete:
+            logits = torch.split(self.actor(h), self.branches, dim=-1)
+            return sum(
+                nn.functional.cross_entropy(lg, actions[:, i].long()) for i, lg in enumerate(logits)
+            )
+        mean = torch.tanh(self.actor(h))
+        target = ((actions - self.action_center) / self.action_scale).clamp(-1, 1)
+        return ((mean - target) ** 2).sum(-1).mean()
+
     def act(self, obs, action: torch.Tensor | None = None, deterministic: bool = False):
         """(action, log-prob, entropy, value); with `action` given, that action's log-prob."""
         h = self.features(obs)

@@ -28,15 +28,21 @@ class EnvConfig:
     sim_backend: str = "auto"
     """auto: physx_cuda with a GPU and num_envs > 1, else physx_cpu (one env per process)"""
     env_kwargs: dict = field(default_factory=dict)
+    video_dir: str | None = None
+    """record every episode's video here (ManiSkill's RecordEpisode)"""
 
 
 def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
-    """MobileDock-v1 with flattened {"rgb", "state"} observations (and discrete actions)."""
+    """MobileDock-v1 with flattened {"rgb", "state"} observations (and discrete actions); with
+    `config.video_dir`, ManiSkill's RecordEpisode writes a video of every episode there."""
     from mani_skill.utils.wrappers.flatten import FlattenRGBDObservationWrapper
+    from mani_skill.utils.wrappers.record import RecordEpisode
 
     import mani_dock  # noqa: F401  (also inside worker processes)
     from mani_dock.task.actions import DiscreteDockActions
 
+    if config.video_dir is not None:
+        make_kwargs["render_mode"] = "rgb_array"
     env = gym.make(
         "MobileDock-v1",
         obs_mode="rgb",
@@ -46,6 +52,8 @@ def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
         **make_kwargs,
         **config.env_kwargs,
     )
+    if config.video_dir is not None:
+        env = RecordEpisode(env, config.video_dir, save_trajectory=False, video_fps=10)
     env = FlattenRGBDObservationWrapper(env, rgb=True, depth=False, state=True)
     return DiscreteDockActions(env) if config.discrete else env
 
@@ -55,6 +63,10 @@ def _cpu_env(config: EnvConfig):
 
     def thunk():
         from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
+
+        # one torch thread per worker: the renderer already uses every core, and oversubscribed
+        # workers run 2-3x slower than this (scripts/bench_env.py, vector_env)
+        torch.set_num_threads(1)
 
         return CPUGymWrapper(_dock_env(config), record_metrics=True)
 

@@ -8,6 +8,8 @@ import torch
 
 from mani_dock.task.robot import Giraff
 
+DEFAULT_STEPS = (0.3, 0.6, 0.05)  # m/s, rad/s, rad per step: one branch's command
+
 
 class DiscreteDockActions(gym.ActionWrapper):
     """Three branches, as the paper's ML-Agents policy: translation, rotation, tilt.
@@ -21,9 +23,9 @@ class DiscreteDockActions(gym.ActionWrapper):
     def __init__(
         self,
         env: gym.Env,
-        forward_speed: float = 0.3,
-        yaw_rate: float = 0.6,
-        tilt_step: float = 0.05,
+        forward_speed: float = DEFAULT_STEPS[0],
+        yaw_rate: float = DEFAULT_STEPS[1],
+        tilt_step: float = DEFAULT_STEPS[2],
     ):
         super().__init__(env)
         base = env.unwrapped

@@ -93,7 +93,9 @@ class MobileDockEnv(BaseEnv):
     - ``dense`` and ``normalized_dense`` (the same: the paper's reward is normalized already):
       the paper's extrinsic reward from the pattern detection every step
       (`mani_dock.reward.extrinsic_reward`, with Max_s = 1000 steps and Max_a the pattern's
-      area in the docked view) plus +1 on docking.
+      area in the docked view) plus +1 on docking, and -`collision_penalty` (1) for the crash
+      that ends an episode. The paper does not say what a crash costs; without a cost, ending
+      the episode on a wall beats -1/Max_s per step of searching, and PPO learns to crash.
 
     **Detection:** `detector=` picks who finds the pattern in the head camera ("oracle": the
     segmentation render; "classical": OpenCV; "model": a fine-tuned checkpoint, given as
@@ -123,6 +125,7 @@ class MobileDockEnv(BaseEnv):
         start_tilt: tuple[float, float] = (0.1, 0.4),
         success_distance: float = 0.05,
         success_heading_deg: float = 10.0,
+        collision_penalty: float = 1.0,
         camera_width: int = 128,
         camera_height: int = 96,
         camera_fov_deg: float = 60.0,
@@ -165,6 +168,9 @@ class MobileDockEnv(BaseEnv):
             )
         self.success_distance = float(success_distance)
         self.success_heading = math.radians(success_heading_deg)
+        if collision_penalty < 0:
+            raise ValueError(f"collision_penalty must be >= 0, got {collision_penalty}")
+        self.collision_penalty = float(collision_penalty)
         self.head_camera = HeadCameraSpec(camera_width, camera_height, camera_fov_deg)
         self.lidar = LidarSpec(lidar_beams, lidar_fov_deg, lidar_max_range)
         self.room = RoomSpec(
@@ -571,7 +577,8 @@ class MobileDockEnv(BaseEnv):
         return info["success"].float()
 
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
-        """The paper's reward: the extrinsic term from this step's detection, +1 on docking."""
+        """The paper's reward: the extrinsic term from this step's detection, +1 on docking;
+        minus the collision penalty on a crash."""
         if isinstance(obs, dict) and "detection" in obs.get("extra", {}):
             detection = self._last_detection
         else:  # obs_mode "none" renders nothing: detect now
@@ -584,7 +591,7 @@ class MobileDockEnv(BaseEnv):
             self.max_pattern_area,
             self.reward_max_steps,
         )
-        return shaped + info["success"].float()
+        return shaped + info["success"].float() - self.collision_penalty * info["fail"].float()
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
         """Equal to the dense reward: eq. 3 is normalized by Max_s already (returns <= ~2)."""

@@ -1,0 +1,216 @@
+"""The paper's evaluation (section 3.3): N docking tasks of 100 s each, recording where the robot
+started relative to the station, how long it took and whether it docked.
+
+    python -m mani_dock.evaluate --checkpoint models/ppo_shaped.pt --episodes 3000 --obstacles 2
+    python -m mani_dock.evaluate --policy align-and-drive --detector classical --episodes 200
+    python -m mani_dock.evaluate --policy expert --episodes 200
+
+Writes OUT/episodes.csv (one row per task, appended as it goes: a killed run resumes where it
+stopped, and a larger --episodes extends a finished one), OUT/heatmap.png (the paper's Fig. 6:
+success by initial distance x orientation), OUT/summary.json, and prints a line per task and,
+last, a JSON summary with episodes, success_rate, mean_time_s (docked tasks) and
+collision_rate.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+import tyro
+
+from mani_dock.learning.envs import EnvConfig, _dock_env
+from mani_dock.learning.evaluation import (
+    append_episode,
+    plot_heatmap,
+    read_episodes,
+    start_geometry,
+    summarize,
+    write_episodes,
+)
+from mani_dock.learning.policies import make_policy
+from mani_dock.task.dock_env import CONTROL_FREQ
+
+
+@dataclass
+class Args:
+    policy: Literal["ppo", "expert", "align-and-drive"] = "ppo"
+    """ppo: a trained policy (--checkpoint); expert: the privileged planner; align-and-drive:
+    the classical detector-driven controller"""
+    checkpoint: Path | None = None
+    """policy file: models/ppo_shaped.pt, runs/NAME/policy.pt or runs/NAME/ckpt.pt"""
+    episodes: int = 100
+    """docking tasks (the paper ran 3000 per scenario)"""
+    obstacles: int = 0
+    """obstacles between the start and the station (the paper's second scenario: 2)"""
+    seed: int = 0
+    """task i is the episode reset with seed + i"""
+    detector: Literal["oracle", "model", "classical"] = "oracle"
+    """who finds the pattern for ppo and align-and-drive (the expert needs none)"""
+    detector_checkpoint: Path = Path("models/detector.pt")
+    """the fine-tuned detector, for --detector model"""
+    furniture: int = 6
+    time_limit_s: float = 100.0
+    """seconds per task (the paper's 100 s)"""
+    out: Path | None = None
+    """results folder (default results/eval/<policy>_<detector>_obstacles<K>)"""
+    videos: int = 0
+    """record the first this many tasks as videos in OUT/videos (ManiSkill's RecordEpisode)"""
+    device: str = "cpu"
+
+
+def _check(args: Args) -> Path:
+    if args.episodes <= 0:
+        raise SystemExit(f"--episodes must be positive, got {args.episodes}")
+    if not 0 < args.time_limit_s <= 100.0:
+        raise SystemExit(f"--time-limit-s must be in (0, 100], got {args.time_limit_s}")
+    if args.obstacles < 0 or args.furniture < 0 or args.videos < 0:
+        raise SystemExit("--obstacles, --furniture and --videos must be >= 0")
+    if args.detector == "model" and not Path(args.detector_checkpoint).is_file():
+        raise SystemExit(f"--detector model: no detector checkpoint at {args.detector_checkpoint}")
+    name = "expert" if args.policy == "expert" else f"{args.policy}_{args.detector}"
+    if args.policy == "ppo" and args.checkpoint is not None:
+        name = f"{Path(args.checkpoint).stem}_{args.detector}"
+    return args.out or Path("results/eval") / f"{name}_obstacles{args.obstacles}"
+
+
+def _config(args: Args) -> dict:
+    """What makes two runs the same evaluation (a resumed run must match it)."""
+    keys = ("policy", "checkpoint", "obstacles", "seed", "detector", "furniture", "time_limit_s")
+    config = {k: str(getattr(args, k)) for k in keys}
+    if args.policy == "expert":
+        config["detector"] = "none"
+    return config
+
+
+def make_env(args: Args, policy, out: Path) -> gym.Env:
+    detector = "none" if args.policy == "expert" else args.detector
+    steps = round(CONTROL_FREQ * args.time_limit_s)
+    kwargs = dict(furniture=args.furniture, max_episode_steps=steps)
+    if detector == "model":
+        kwargs["detector_kwargs"] = dict(checkpoint=str(args.detector_checkpoint))
+    reward_mode = "sparse" if detector == "none" else "normalized_dense"
+    config = EnvConfig(
+        num_envs=1,
+        obstacles=args.obstacles,
+        reward_mode=reward_mode,
+        detector=detector,
+        discrete=policy.discrete,
+        video_dir=str(out / "videos") if args.videos else None,
+    )
+    if policy.flat:
+        return _dock_env(config, **kwargs)
+    if args.videos:
+        raise SystemExit("--videos is supported for --policy ppo")
+    return gym.make(
+        "MobileDock-v1",
+        obs_mode=policy.obs_mode,
+        obstacles=args.obstacles,
+        detector=detector,
+        reward_mode=reward_mode,
+        **kwargs,
+    )
+
+
+def run_task(env: gym.Env, policy, episode: int, seed: int) -> dict:
+    obs, _ = env.reset(seed=seed)
+    policy.reset(env)
+    u = env.unwrapped
+    pose = u.agent.base_pose_2d[0].cpu().numpy()
+    distance, bearing, offset = start_geometry(pose[:2], float(pose[2]), u.docked_base_xy.cpu())
+    steps, total = 0, 0.0
+    while True:
+        obs, reward, terminated, truncated, info = env.step(policy.act(obs))
+        steps += 1
+        total += float(reward)
+        if bool(terminated) or bool(truncated):
+            break
+    return dict(
+        episode=episode,
+        seed=seed,
+        initial_distance_m=round(distance, 4),
+        initial_bearing_deg=round(bearing, 2),
+        initial_heading_offset_deg=round(offset, 2),
+        obstacles_placed=int(u.obstacles_placed[0]),
+        success=bool(info["success"]),
+        collision=bool(info["fail"]),
+        steps=steps,
+        time_s=steps / u.control_freq,
+        **{"return": round(total, 5)},
+    )
+
+
+def main(args: Args) -> dict:
+    out = _check(args)
+    policy = make_policy(args.policy, args.checkpoint, args.device)  # checks the file first
+    out.mkdir(parents=True, exist_ok=True)
+    config_path, csv_path = out / "config.json", out / "episodes.csv"
+    config = _config(args)
+    if config_path.exists():
+        saved = json.loads(config_path.read_text())
+        if saved != config:
+            diff = {k: (saved.get(k), v) for k, v in config.items() if saved.get(k) != v}
+            raise SystemExit(f"{out} holds another evaluation {diff}: pick another --out")
+    else:
+        config_path.write_text(json.dumps(config, indent=1))
+    rows = [r for r in read_episodes(csv_path) if r["episode"] < args.episodes]
+    write_episodes(csv_path, rows)  # drops a row a kill cut short
+    done = {r["episode"] for r in rows}
+    if done:
+        print(f"resuming {out}: {len(done)} of {args.episodes} tasks done", flush=True)
+    torch.set_num_threads(1)  # one process, batch 1: more threads only fight the renderer
+    env = make_env(args, policy, out)
+    t0 = time.time()
+    for i in range(args.episodes):
+        if i in done:
+            continue
+        if args.videos:
+            _set_recording(env, i < args.videos)
+        row = run_task(env, policy, i, args.seed + i)
+        append_episode(csv_path, row)
+        rows.append(row)
+        rate = np.mean([r["success"] for r in rows])
+        print(
+            f"task {i + 1}/{args.episodes} seed={row['seed']} success={row['success']} "
+            f"collision={row['collision']} time={row['time_s']:.1f}s "
+            f"start={row['initial_distance_m']:.2f}m/{row['initial_heading_offset_deg']:+.0f}deg "
+            f"| success rate {rate:.3f} | {time.time() - t0:.0f}s elapsed",
+            flush=True,
+        )
+    env.close()
+    rows.sort(key=lambda r: r["episode"])
+    summary = dict(**summarize(rows), **config, out=str(out))
+    title = (
+        f"{args.policy} ({config['detector']}), {args.obstacles} obstacles: "
+        f"{100 * summary['success_rate']:.1f}% of {len(rows)} tasks"
+    )
+    plot_heatmap(rows, out / "heatmap.png", title)
+    tmp = out / "summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=1))
+    os.replace(tmp, out / "summary.json")
+    print(json.dumps(summary))
+    return summary
+
+
+def _set_recording(env: gym.Env, on: bool) -> None:
+    """Record only the first --videos tasks: switch RecordEpisode's video saving."""
+    while env is not None:
+        if type(env).__name__ == "RecordEpisode":
+            if env.save_video and not on:
+                env.flush_video()  # the last recorded task's video
+            env.save_video = on
+            return
+        env = getattr(env, "env", None)
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
+    sys.exit(0)

@@ -1,0 +1,153 @@
+"""The paper's evaluation protocol, as pure functions: where each task starts relative to the
+station, the summary of a set of tasks, and the success heatmap of its Fig. 6."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+EPISODE_FIELDS = (
+    "episode",
+    "seed",
+    "initial_distance_m",
+    "initial_bearing_deg",
+    "initial_heading_offset_deg",
+    "obstacles_placed",
+    "success",
+    "collision",
+    "steps",
+    "time_s",
+    "return",
+)
+DISTANCE_EDGES = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0)  # m, the start distances the env draws
+HEADING_EDGES = (-60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0)  # deg, its heading offsets
+
+
+def start_geometry(
+    start_xy: np.ndarray, start_yaw: float, docked_xy: np.ndarray
+) -> tuple[float, float, float]:
+    """Distance (m) from the start to the docked pose, bearing (deg) of the start off the
+    station's normal (-x), and heading offset (deg): how far the robot's heading is from
+    pointing at the docked pose (positive: the station lies to its left)."""
+    d = np.asarray(docked_xy, float) - np.asarray(start_xy, float)
+    distance = float(np.hypot(*d))
+    bearing = math.degrees(math.atan2(-d[1], d[0]))
+    offset = math.atan2(d[1], d[0]) - start_yaw
+    offset = (offset + math.pi) % (2 * math.pi) - math.pi
+    return distance, bearing, math.degrees(offset)
+
+
+def summarize(rows: list[dict]) -> dict:
+    """Success and collision rates over all tasks; times over the docked ones, as the paper."""
+    if not rows:
+        raise ValueError("no episodes to summarize")
+    wins = [r for r in rows if r["success"]]
+    return dict(
+        episodes=len(rows),
+        success_rate=len(wins) / len(rows),
+        collision_rate=sum(bool(r["collision"]) for r in rows) / len(rows),
+        mean_time_s=float(np.mean([r["time_s"] for r in wins])) if wins else None,
+        mean_return=float(np.mean([r["return"] for r in rows])),
+        mean_obstacles_placed=float(np.mean([r["obstacles_placed"] for r in rows])),
+    )
+
+
+def _bin(edges: tuple[float, ...], value: float) -> int:
+    return int(np.clip(np.searchsorted(edges, value, "right") - 1, 0, len(edges) - 2))
+
+
+def success_grid(
+    rows: list[dict],
+    distance_edges: tuple[float, ...] = DISTANCE_EDGES,
+    heading_edges: tuple[float, ...] = HEADING_EDGES,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(success rate, count) per initial distance bin (rows) x heading offset bin (columns);
+    the rate is NaN where a cell has no task. Values on the outer edges go to the end bins."""
+    nd, nh = len(distance_edges) - 1, len(heading_edges) - 1
+    hits, count = np.zeros((nd, nh)), np.zeros((nd, nh), int)
+    for r in rows:
+        i = _bin(distance_edges, r["initial_distance_m"])
+        j = _bin(heading_edges, r["initial_heading_offset_deg"])
+        count[i, j] += 1
+        hits[i, j] += bool(r["success"])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rate = np.where(count > 0, hits / np.maximum(count, 1), np.nan)
+    return rate, count
+
+
+def plot_heatmap(rows: list[dict], path: Path, title: str) -> None:
+    """The paper's Fig. 6: success (%) by initial distance x orientation, written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rate, count = success_grid(rows)
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    image = ax.imshow(100 * rate, origin="lower", cmap="RdYlGn", vmin=0, vmax=100, aspect="auto")
+    for i in range(rate.shape[0]):
+        for j in range(rate.shape[1]):
+            text = "-" if count[i, j] == 0 else f"{100 * rate[i, j]:.0f}\n(n={count[i, j]})"
+            ax.text(j, i, text, ha="center", va="center", fontsize=7)
+    ax.set_xticks(np.arange(len(HEADING_EDGES)) - 0.5, [f"{e:.0f}" for e in HEADING_EDGES])
+    ax.set_yticks(np.arange(len(DISTANCE_EDGES)) - 0.5, [f"{e:.1f}" for e in DISTANCE_EDGES])
+    ax.set_xlabel("initial heading offset to the station (deg)")
+    ax.set_ylabel("initial distance to the station (m)")
+    ax.set_title(title, fontsize=9)
+    fig.colorbar(image, ax=ax, label="docking success (%)")
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def read_episodes(path: Path) -> list[dict]:
+    """The complete rows of an episodes CSV (a row cut short by a kill is dropped)."""
+    if not path.exists():
+        return []
+    rows = []
+    with path.open(newline="") as f:
+        for raw in csv.DictReader(f):
+            if None in raw.values() or set(raw) != set(EPISODE_FIELDS):
+                continue
+            try:
+                rows.append(_parse(raw))
+            except ValueError:
+                continue
+    return rows
+
+
+def _parse(raw: dict) -> dict:
+    ints = ("episode", "seed", "obstacles_placed", "steps")
+    bools = ("success", "collision")
+    row = {}
+    for key in EPISODE_FIELDS:
+        if key in ints:
+            row[key] = int(raw[key])
+        elif key in bools:
+            if raw[key] not in ("True", "False"):
+                raise ValueError(raw[key])
+            row[key] = raw[key] == "True"
+        else:
+            row[key] = float(raw[key])
+    return row
+
+
+def write_episodes(path: Path, rows: list[dict]) -> None:
+    """Rewrite the CSV with `rows` (atomically), ready to be appended to."""
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, EPISODE_FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
+
+
+def append_episode(path: Path, row: dict) -> None:
+    with path.open("a", newline="") as f:
+        csv.DictWriter(f, EPISODE_FIELDS).writerow(row)

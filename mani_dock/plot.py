@@ -1,0 +1,110 @@
+"""The paper's Fig. 5 from TensorBoard logs: average score and episode length of the training
+episodes completed in each window of 10k environment steps, one line per run.
+
+    python -m mani_dock.plot runs/ppo_sparse runs/ppo_bc runs/ppo_shaped --out results/fig5.png
+
+Prints the binned numbers as JSON (last line) so the figure can be checked without looking.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import tyro
+
+SCORE_TAG, LENGTH_TAG = "train/return", "train/episode_len"
+
+
+def read_scalars(run: Path, tag: str) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, values) of one scalar over all the run's event files, in step order."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    files = sorted(Path(run).glob("events.out.tfevents.*"))
+    if not files:
+        raise SystemExit(f"{run} has no TensorBoard event files")
+    steps, values = [], []
+    for f in files:
+        acc = EventAccumulator(str(f), size_guidance={"scalars": 0})
+        acc.Reload()
+        if tag in acc.Tags()["scalars"]:
+            for e in acc.Scalars(tag):
+                steps.append(e.step)
+                values.append(e.value)
+    order = np.argsort(steps, kind="stable")
+    return np.asarray(steps)[order], np.asarray(values, float)[order]
+
+
+def window_means(
+    steps: np.ndarray, values: np.ndarray, window: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean of the values logged in each [k * window, (k + 1) * window) step window that has
+    any; returns the windows' end steps and the means."""
+    if window <= 0:
+        raise ValueError(f"window must be positive, got {window}")
+    if len(steps) == 0:
+        return np.zeros(0), np.zeros(0)
+    k = np.asarray(steps) // window
+    ends, means = [], []
+    for w in np.unique(k):
+        ends.append((w + 1) * window)
+        means.append(float(np.mean(np.asarray(values)[k == w])))
+    return np.asarray(ends), np.asarray(means)
+
+
+@dataclass
+class Args:
+    runs: tyro.conf.Positional[list[Path]]
+    """PPO run folders (runs/NAME) to compare"""
+    labels: list[str] = field(default_factory=list)
+    """legend names, one per run (default: the folder names)"""
+    window: int = 10_000
+    """environment steps per point (the paper's 10k)"""
+    out: Path = Path("results/fig5.png")
+
+
+def main(args: Args) -> dict:
+    if args.labels and len(args.labels) != len(args.runs):
+        raise SystemExit(f"{len(args.labels)} --labels for {len(args.runs)} runs")
+    labels = args.labels or [Path(r).name for r in args.runs]
+    curves = {}
+    for run, label in zip(args.runs, labels, strict=True):
+        score = window_means(*read_scalars(run, SCORE_TAG), args.window)
+        length = window_means(*read_scalars(run, LENGTH_TAG), args.window)
+        curves[label] = dict(
+            steps=score[0].tolist(), score=score[1].tolist(), episode_len=length[1].tolist()
+        )
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
+    for label, c in curves.items():
+        left.plot(np.asarray(c["steps"]) / 1000, c["score"], marker=".", label=label)
+        right.plot(np.asarray(c["steps"]) / 1000, c["episode_len"], marker=".", label=label)
+    left.set(xlabel="environment steps (k)", ylabel="average episode score", title="Score")
+    right.set(xlabel="environment steps (k)", ylabel="average episode length (steps)")
+    right.set_title("Episode length")
+    for ax in (left, right):
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_name(args.out.stem + ".tmp" + args.out.suffix)
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, args.out)
+    summary = dict(out=str(args.out), window=args.window, curves=curves)
+    print(json.dumps(summary))
+    return summary
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
+    sys.exit(0)

@@ -1,0 +1,106 @@
+"""The paper's evaluation protocol: start geometry, summaries, the Fig. 6 grid, the CLI."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from mani_dock.evaluate import Args, main
+from mani_dock.learning.evaluation import (
+    EPISODE_FIELDS,
+    read_episodes,
+    start_geometry,
+    success_grid,
+    summarize,
+    write_episodes,
+)
+
+
+def _row(episode=0, distance=2.0, heading=0.0, success=True, time_s=10.0):
+    return dict(
+        episode=episode,
+        seed=episode,
+        initial_distance_m=distance,
+        initial_bearing_deg=0.0,
+        initial_heading_offset_deg=heading,
+        obstacles_placed=0,
+        success=success,
+        collision=not success,
+        steps=int(10 * time_s),
+        time_s=time_s,
+        **{"return": 1.0 if success else 0.0},
+    )
+
+
+def test_start_geometry_matches_the_env_conventions():
+    # straight in front of the docked pose (station normal is -x), looking at it
+    assert start_geometry(np.array([-2.0, 0.0]), 0.0, np.zeros(2)) == pytest.approx((2, 0, 0))
+    # 45 deg off the normal to the left of the station (+y), still facing +x
+    d, bearing, offset = start_geometry(np.array([-1.0, 1.0]), 0.0, np.zeros(2))
+    assert d == pytest.approx(math.sqrt(2)) and bearing == pytest.approx(45)
+    assert offset == pytest.approx(-45)  # the station is to its right
+    assert abs(start_geometry(np.array([-1.0, 0.0]), math.pi, np.zeros(2))[2]) == pytest.approx(180)
+
+
+def test_summary_and_grid():
+    rows = [_row(0, 1.0, -60.0), _row(1, 4.0, 60.0, success=False), _row(2, 1.2, -50.0)]
+    s = summarize(rows)
+    assert s["episodes"] == 3 and s["success_rate"] == pytest.approx(2 / 3)
+    assert s["collision_rate"] == pytest.approx(1 / 3) and s["mean_time_s"] == 10.0
+    rate, count = success_grid(rows)
+    assert count.sum() == 3 and count[0, 0] == 2 and count[-1, -1] == 1  # edges go to end bins
+    assert rate[0, 0] == 1.0 and rate[-1, -1] == 0.0 and np.isnan(rate[2, 2])
+    with pytest.raises(ValueError):
+        summarize([])
+
+
+def test_episode_csv_drops_a_row_cut_short(tmp_path):
+    path = tmp_path / "episodes.csv"
+    write_episodes(path, [_row(0), _row(1)])
+    with path.open("a") as f:
+        f.write("2,2,1.5,0.0")  # a kill in the middle of a row
+    rows = read_episodes(path)
+    assert [r["episode"] for r in rows] == [0, 1] and rows[0]["success"] is True
+    assert set(rows[0]) == set(EPISODE_FIELDS)
+
+
+def test_expert_protocol_resumes_and_refuses_another_config(tmp_path, capsys):
+    out = tmp_path / "expert"
+    base = dict(policy="expert", episodes=2, seed=3, out=out, time_limit_s=40.0, furniture=0)
+    summary = main(Args(**base))
+    assert summary["episodes"] == 2 and summary["success_rate"] == 1.0
+    assert (out / "heatmap.png").stat().st_size > 0
+    capsys.readouterr()
+    summary = main(Args(**{**base, "episodes": 3}))  # extends: only task 3 runs
+    printed = capsys.readouterr().out
+    assert "2 of 3 tasks done" in printed and printed.count("task ") == 1
+    assert summary["episodes"] == 3 and json.loads(printed.splitlines()[-1])["episodes"] == 3
+    assert len(read_episodes(out / "episodes.csv")) == 3
+    with pytest.raises(SystemExit, match="another evaluation"):
+        main(Args(**{**base, "seed": 4}))
+
+
+def test_align_and_drive_runs_the_protocol(tmp_path):
+    summary = main(
+        Args(policy="align-and-drive", episodes=1, out=tmp_path / "ad", time_limit_s=2.0)
+    )
+    assert summary["episodes"] == 1 and summary["detector"] == "oracle"
+    assert 0.1 <= read_episodes(tmp_path / "ad" / "episodes.csv")[0]["time_s"] <= 2.0
+
+
+def test_bad_options_fail_before_any_work(tmp_path):
+    with pytest.raises(SystemExit, match="--checkpoint"):
+        main(Args(policy="ppo", out=tmp_path / "a"))
+    with pytest.raises(SystemExit, match="does not exist"):
+        main(Args(policy="ppo", checkpoint=tmp_path / "none.pt", out=tmp_path / "a"))
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(SystemExit, match="not a readable"):
+        main(Args(policy="ppo", checkpoint=bad, out=tmp_path / "a"))
+    with pytest.raises(SystemExit, match="episodes"):
+        main(Args(policy="expert", episodes=0, out=tmp_path / "a"))
+    with pytest.raises(SystemExit, match="detector checkpoint"):
+        missing = bad.with_name("x.pt")
+        main(Args(policy="align-and-drive", detector="model", detector_checkpoint=missing))
+    assert not (tmp_path / "a").exists()

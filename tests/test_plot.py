@@ -1,0 +1,32 @@
+"""Fig. 5 from TensorBoard logs."""
+
+import json
+
+import numpy as np
+import pytest
+from torch.utils.tensorboard import SummaryWriter
+
+from mani_dock.plot import Args, main, window_means
+
+
+def test_window_means():
+    ends, means = window_means(np.array([0, 5, 12, 31]), np.array([1.0, 3.0, 5.0, 7.0]), 10)
+    assert ends.tolist() == [10, 20, 40] and means.tolist() == [2.0, 5.0, 7.0]
+    with pytest.raises(ValueError):
+        window_means(np.array([1]), np.array([1.0]), 0)
+
+
+def test_plot_reads_runs(tmp_path, capsys):
+    for name, score in (("ppo", -0.5), ("shaped", 1.0)):
+        writer = SummaryWriter(str(tmp_path / name))
+        for step in range(0, 30_000, 2500):
+            writer.add_scalar("train/return", score, step)
+            writer.add_scalar("train/episode_len", 100.0, step)
+        writer.close()
+    out = tmp_path / "fig5.png"
+    main(Args(runs=[tmp_path / "ppo", tmp_path / "shaped"], out=out))
+    curves = json.loads(capsys.readouterr().out.splitlines()[-1])["curves"]
+    assert curves["shaped"]["score"] == [1.0, 1.0, 1.0] and curves["ppo"]["steps"][-1] == 30_000
+    assert out.stat().st_size > 0
+    with pytest.raises(SystemExit, match="no TensorBoard"):
+        main(Args(runs=[tmp_path / "missing"], out=out))
