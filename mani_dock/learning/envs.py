@@ -28,6 +28,8 @@ class EnvConfig:
     sim_backend: str = "auto"
     """auto: physx_cuda with a GPU and num_envs > 1, else physx_cpu (one env per process)"""
     env_kwargs: dict = field(default_factory=dict)
+    worker_threads: int = 1
+    """torch threads in each CPU env process (0: torch's default, one per core)"""
     video_dir: str | None = None
     """record every episode's video here (ManiSkill's RecordEpisode)"""
 
@@ -65,8 +67,9 @@ def _cpu_env(config: EnvConfig):
         from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 
         # one torch thread per worker: the renderer already uses every core, and oversubscribed
-        # workers run 2-3x slower than this (scripts/bench_env.py, vector_env)
-        torch.set_num_threads(1)
+        # workers run 2-3x slower (scripts/bench_vector_env.py)
+        if config.worker_threads:
+            torch.set_num_threads(config.worker_threads)
 
         return CPUGymWrapper(_dock_env(config), record_metrics=True)
 
