@@ -257,6 +257,8 @@ def main(args: Args) -> dict:
                 optimizer.step()
             if args.target_kl and approx_kl > args.target_kl:
                 break
+        # new observation statistics only between updates, so each update's ratios are exact
+        agent.state_norm.update(b_state)
         var_y = b_returns.var()
         explained = float("nan") if var_y == 0 else 1 - (b_returns - b_values).var() / var_y
         writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], global_step)

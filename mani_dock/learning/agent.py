@@ -15,6 +15,35 @@ def layer_init(layer: nn.Module, std: float = np.sqrt(2), bias: float = 0.0) -> 
     return layer
 
 
+class RunningNorm(nn.Module):
+    """Standardizes vector observations by their running mean and variance (what ML-Agents'
+    `normalize` does): laser ranges in metres would otherwise saturate the first layer and drown
+    the detection vector. The statistics are buffers, so they travel with the weights."""
+
+    def __init__(self, dim: int, clip: float = 5.0):
+        super().__init__()
+        self.clip = clip
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("var", torch.ones(dim))
+        self.register_buffer("count", torch.tensor(1e-4))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        """Merge a batch (N, dim) into the statistics (Chan et al.'s parallel update)."""
+        n = x.shape[0]
+        mean, var = x.mean(0), x.var(0, unbiased=False)
+        total = self.count + n
+        delta = mean - self.mean
+        self.var.copy_(
+            (self.var * self.count + var * n + delta**2 * self.count * n / total) / total
+        )
+        self.mean.add_(delta * n / total)
+        self.count.copy_(total)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return ((x - self.mean) / torch.sqrt(self.var + 1e-8)).clamp(-self.clip, self.clip)
+
+
 class NatureCNN(nn.Module):
     """Three convolutions (8x8/4, 4x4/2, 3x3/1) and a fully connected layer."""
 
@@ -45,6 +74,7 @@ class DockingAgent(nn.Module):
     def __init__(self, image_hw: tuple[int, int], state_dim: int, action_space, hidden: int = 256):
         super().__init__()
         self.encoder = NatureCNN(*image_hw, out_features=hidden)
+        self.state_norm = RunningNorm(state_dim)
         self.state_mlp = nn.Sequential(layer_init(nn.Linear(state_dim, 128)), nn.Tanh())
         self.trunk = nn.Sequential(layer_init(nn.Linear(hidden + 128, hidden)), nn.ReLU())
         self.critic = layer_init(nn.Linear(hidden, 1), std=1.0)
@@ -63,7 +93,8 @@ class DockingAgent(nn.Module):
             self.log_std = nn.Parameter(torch.full((low.numel(),), -0.5))
 
     def features(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.trunk(torch.cat([self.encoder(obs["rgb"]), self.state_mlp(obs["state"])], 1))
+        state = self.state_mlp(self.state_norm(obs["state"]))
+        return self.trunk(torch.cat([self.encoder(obs["rgb"]), state], 1))
 
     def value(self, obs) -> torch.Tensor:
         return self.critic(self.features(obs)).squeeze(-1)
