@@ -37,6 +37,7 @@ from mani_dock.learning.evaluation import (
     write_episodes,
 )
 from mani_dock.learning.policies import make_policy
+from mani_dock.paths import SHIPPED_DETECTOR
 from mani_dock.task.dock_env import CONTROL_FREQ
 
 
@@ -55,7 +56,7 @@ class Args:
     """task i is the episode reset with seed + i"""
     detector: Literal["oracle", "model", "classical"] = "oracle"
     """who finds the pattern for ppo and align-and-drive (the expert needs none)"""
-    detector_checkpoint: Path = Path("models/detector.pt")
+    detector_checkpoint: Path = SHIPPED_DETECTOR
     """the fine-tuned detector, for --detector model"""
     furniture: int = 6
     time_limit_s: float = 100.0
@@ -104,6 +105,7 @@ def make_env(args: Args, policy, out: Path) -> gym.Env:
         reward_mode=reward_mode,
         detector=detector,
         discrete=policy.discrete,
+        control_mode=policy.control_mode,
         video_dir=str(out / "videos") if args.videos else None,
     )
     if policy.flat:
@@ -116,6 +118,7 @@ def make_env(args: Args, policy, out: Path) -> gym.Env:
         obstacles=args.obstacles,
         detector=detector,
         reward_mode=reward_mode,
+        control_mode=policy.control_mode,
         **kwargs,
     )
 

@@ -196,6 +196,7 @@ def main(args: Args) -> dict:
             reward_mode="sparse",
         )
     expert = DockingExpert(env.unwrapped)
+    control_mode = env.unwrapped.control_mode
     results, demos = [], []
     t0 = time.time()
     for i in range(args.episodes):
@@ -223,6 +224,7 @@ def main(args: Args) -> dict:
             actions=np.stack([a for _, a in demos]),
             meta=dict(
                 episodes=sum(r["success"] for r in results),
+                control_mode=control_mode,
                 seed=args.seed,
                 obstacles=args.obstacles,
                 obs_shapes=dict(

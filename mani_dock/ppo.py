@@ -30,7 +30,7 @@ from tqdm import tqdm
 
 from mani_dock.learning.agent import DockingAgent
 from mani_dock.learning.demos import load_demos, to_branches
-from mani_dock.learning.envs import DockVectorEnv, EnvConfig
+from mani_dock.learning.envs import DockVectorEnv, EnvConfig, resolve_control_mode
 from mani_dock.learning.policies import policy_payload
 from mani_dock.runs import check_run_folder, pick_device, seed_everything
 from mani_dock.task.actions import DEFAULT_STEPS
@@ -47,7 +47,11 @@ class Args:
     detector: str = "oracle"
     """who finds the pattern for the reward and the observation"""
     discrete: bool = False
-    """the paper's discrete actions instead of continuous [v, omega, d_tilt]"""
+    """the paper's discrete actions instead of continuous [v, omega, tilt]"""
+    control_mode: str = "auto"
+    """auto: pd_base_vel_tilt_pos (a tilt target: exploration noise does not pile up into a head
+    stuck on the floor or ceiling, as with tilt steps) or, with --discrete, the paper's tilt
+    steps (pd_base_vel_tilt_delta)"""
     num_envs: int = 4
     """parallel envs: processes on the CPU (4 beat 2 on a 2-core machine), or one GPU batch"""
     num_steps: int = 128
@@ -121,16 +125,24 @@ def main(args: Args) -> dict:
     if args.resume:  # check the run before starting any env
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
         keys = ("reward", "discrete", "num_envs", "num_steps", "obstacles", "detector", "bc_coef")
+        keys += ("control_mode",)
         for key in keys + ("bc_demos",):
             if state["args"].get(key, str(getattr(Args(), key))) != str(getattr(args, key)):
                 raise SystemExit(f"--resume: this run was made with {key}={state['args'][key]}")
+    control_mode = resolve_control_mode(args.control_mode, args.discrete)
     demos = load_demos(args.bc_demos, device) if args.bc_demos is not None else None
+    if demos is not None and demos["meta"].get("control_mode") != control_mode:
+        raise SystemExit(
+            f"--bc-demos hold {demos['meta'].get('control_mode')} actions; this run uses "
+            f"{control_mode} (pass --control-mode {demos['meta'].get('control_mode')})"
+        )
 
     config = EnvConfig(
         num_envs=args.num_envs,
         obstacles=args.obstacles,
         detector=args.detector,
         discrete=args.discrete,
+        control_mode=control_mode,
         reward_mode="normalized_dense" if args.reward == "shaped" else "sparse",
         sim_backend=args.sim_backend,
         env_kwargs=dict(args.env_kwargs),

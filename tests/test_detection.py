@@ -14,6 +14,7 @@ from mani_dock.perception.detection import (
     ClassicalDetector,
     Detections,
     OracleDetector,
+    make_detector,
     mask_boxes,
 )
 from mani_dock.perception.model import build_model, load_checkpoint, save_checkpoint
@@ -111,27 +112,42 @@ def test_reward_modes_switch():
         gym.make("MobileDock-v1", obs_mode="state", reward_mode="dense", detector="none")
 
 
-def test_classical_detector_finds_the_pattern_where_the_oracle_does():
+def _agreement_with_oracle(detector, seeds: tuple[int, ...]) -> tuple[int, int, int]:
+    """Drive the expert; count frames with the pattern visible (oracle box >= 50 px), those the
+    detector boxes at IoU > 0.5, and its false alarms on frames without the pattern."""
     env = gym.make("MobileDock-v1", obs_mode="rgb", reward_mode="dense")
     u = env.unwrapped
-    classical = ClassicalDetector()
     agree = total = false_alarms = 0
-    env.reset(seed=1)
     expert = DockingExpert(u)
-    expert.reset()
-    for _ in range(200):
-        obs, _, terminated, truncated, _ = env.step(expert.act())
-        oracle = u._last_detection
-        found = classical(CameraFrame(rgb=obs["sensor_data"]["head_camera"]["rgb"]))
-        if oracle.found[0] and oracle.areas[0] > 50:
-            total += 1
-            agree += int(found.found[0] and box_iou(found.boxes, oracle.boxes)[0, 0] > 0.5)
-        elif not oracle.found[0]:
-            false_alarms += int(found.found[0])
-        if terminated or truncated:
-            break
+    for seed in seeds:
+        env.reset(seed=seed)
+        expert.reset()
+        for _ in range(200):
+            obs, _, terminated, truncated, _ = env.step(expert.act())
+            oracle = u._last_detection
+            found = detector(CameraFrame(rgb=obs["sensor_data"]["head_camera"]["rgb"]))
+            if oracle.found[0] and oracle.areas[0] > 50:
+                total += 1
+                agree += int(found.found[0] and box_iou(found.boxes, oracle.boxes)[0, 0] > 0.5)
+            elif not oracle.found[0]:
+                false_alarms += int(found.found[0])
+            if terminated or truncated:
+                break
     env.close()
+    return agree, total, false_alarms
+
+
+def test_classical_detector_finds_the_pattern_where_the_oracle_does():
+    agree, total, false_alarms = _agreement_with_oracle(ClassicalDetector(), seeds=(1,))
     assert total > 20 and agree / total > 0.6 and false_alarms == 0
+
+
+def test_shipped_detector_finds_the_pattern_where_the_oracle_does():
+    from mani_dock.paths import SHIPPED_DETECTOR
+
+    assert SHIPPED_DETECTOR.is_file()
+    agree, total, false_alarms = _agreement_with_oracle(make_detector("model"), seeds=(2, 3))
+    assert total > 40 and agree / total > 0.7 and false_alarms <= 2
 
 
 def test_model_backend_runs_a_checkpoint_in_the_env(tmp_path):

@@ -61,15 +61,20 @@ def test_ppo_with_behaviour_cloning_and_its_policy_evaluates(tmp_path, demos):
     from mani_dock.evaluate import Args as EvalArgs
     from mani_dock.evaluate import main as evaluate
     from mani_dock.learning.demos import load_demos
+    from mani_dock.learning.policies import PPOPolicy
 
     data = load_demos(demos)
     assert len(data["actions"]) > 50 and data["rgb"].dtype == torch.uint8
-    main(_args(tmp_path, reward="sparse", bc_demos=demos, bc_coef=0.5, eval_every=0))
+    with pytest.raises(SystemExit, match="pd_base_vel_tilt_delta actions"):
+        main(_args(tmp_path, bc_demos=demos, bc_coef=0.5))  # auto: a tilt target
+    bc = dict(bc_demos=demos, bc_coef=0.5, control_mode="pd_base_vel_tilt_delta")
+    main(_args(tmp_path, reward="sparse", eval_every=0, **bc))
     policy = tmp_path / "tiny" / "policy.pt"
     summary = evaluate(
         EvalArgs(checkpoint=policy, episodes=1, time_limit_s=1.0, out=tmp_path / "e")
     )
     assert summary["episodes"] == 1 and summary["policy"] == "ppo"
+    assert PPOPolicy(policy).control_mode == "pd_base_vel_tilt_delta"
     state = torch.load(policy, weights_only=True)
     state["obs_shapes"]["state"] = [3]
     torch.save(state, tmp_path / "other.pt")
@@ -85,3 +90,12 @@ def test_behaviour_cloning_options_are_checked(tmp_path, demos):
     with pytest.raises(SystemExit, match="does not exist"):
         main(_args(tmp_path, bc_demos=tmp_path / "none.npz", bc_coef=0.5))
     assert not (tmp_path / "tiny").exists()
+
+
+def test_control_mode_follows_the_action_kind():
+    from mani_dock.learning.envs import resolve_control_mode
+
+    assert resolve_control_mode("auto", discrete=False) == "pd_base_vel_tilt_pos"
+    assert resolve_control_mode("auto", discrete=True) == "pd_base_vel_tilt_delta"
+    with pytest.raises(SystemExit, match="--discrete"):
+        resolve_control_mode("pd_base_vel_tilt_pos", discrete=True)

@@ -27,11 +27,23 @@ class EnvConfig:
     """the paper's discrete actions (translate / rotate / tilt branches)"""
     sim_backend: str = "auto"
     """auto: physx_cuda with a GPU and num_envs > 1, else physx_cpu (one env per process)"""
+    control_mode: str = "pd_base_vel_tilt_delta"
+    """the robot's controller (the discrete actions need the delta one)"""
     env_kwargs: dict = field(default_factory=dict)
     worker_threads: int = 1
     """torch threads in each CPU env process (0: torch's default, one per core)"""
     video_dir: str | None = None
     """record every episode's video here (ManiSkill's RecordEpisode)"""
+
+
+def resolve_control_mode(control_mode: str, discrete: bool) -> str:
+    """PPO's controller: "auto" is a tilt target for continuous actions, tilt steps for the
+    paper's discrete ones (which need them)."""
+    if control_mode == "auto":
+        return "pd_base_vel_tilt_delta" if discrete else "pd_base_vel_tilt_pos"
+    if discrete and control_mode != "pd_base_vel_tilt_delta":
+        raise SystemExit("--discrete needs --control-mode pd_base_vel_tilt_delta (or auto)")
+    return control_mode
 
 
 def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
@@ -51,6 +63,7 @@ def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
         reward_mode=config.reward_mode,
         obstacles=config.obstacles,
         detector=config.detector,
+        control_mode=config.control_mode,
         **make_kwargs,
         **config.env_kwargs,
     )

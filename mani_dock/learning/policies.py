@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from mani_dock.learning.agent import DockingAgent
+from mani_dock.learning.envs import resolve_control_mode
 from mani_dock.task.robot import Giraff
 
 POLICY_FORMAT = "mani_dock.policy/1"
@@ -49,6 +50,9 @@ class PPOPolicy:
         self.state = load_policy_file(path, device)
         self.args = self.state["args"]
         self.discrete = self.args.get("discrete") == "True"
+        self.control_mode = resolve_control_mode(
+            self.args.get("control_mode", "pd_base_vel_tilt_delta"), self.discrete
+        )
         self.device = torch.device(device)
         self.agent: DockingAgent | None = None
 
@@ -83,6 +87,7 @@ class PPOPolicy:
 class ExpertPolicy:
     """`mani_dock.expert.DockingExpert`: plans with the true poses (an upper bound, not a peer)."""
 
+    control_mode = "pd_base_vel_tilt_delta"
     flat = False
     obs_mode = "state"
     discrete = False
@@ -103,6 +108,7 @@ class AlignAndDrive:
     sees close ahead. No map and no privileged state, so it arrives along its line of sight and
     fails the 10-degree docking tolerance when it starts far off the station's normal."""
 
+    control_mode = "pd_base_vel_tilt_delta"
     flat = False
     obs_mode = "rgb"
     discrete = False

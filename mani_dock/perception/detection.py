@@ -255,7 +255,8 @@ class ClassicalDetector:
 
 
 def make_detector(name: str | PatternDetector, **kwargs) -> PatternDetector:
-    """Build a detector backend by name: "oracle", "classical" or "model" (needs `checkpoint`)."""
+    """Build a detector backend by name: "oracle", "classical" or "model" (`checkpoint`, by
+    default the repository's models/detector.pt)."""
     if not isinstance(name, str):
         return name
     if name == "oracle":
@@ -263,9 +264,14 @@ def make_detector(name: str | PatternDetector, **kwargs) -> PatternDetector:
     if name == "classical":
         return ClassicalDetector(**kwargs)
     if name == "model":
+        from mani_dock.paths import SHIPPED_DETECTOR
         from mani_dock.perception.model import ModelDetector
 
-        if "checkpoint" not in kwargs:
-            raise ValueError("detector='model' needs detector_kwargs=dict(checkpoint=PATH)")
-        return ModelDetector(Path(kwargs.pop("checkpoint")), **kwargs)
+        checkpoint = Path(kwargs.pop("checkpoint", SHIPPED_DETECTOR))
+        if not checkpoint.is_file():
+            raise ValueError(
+                f"detector='model': no checkpoint at {checkpoint}; pass "
+                "detector_kwargs=dict(checkpoint=PATH) (a checkout ships models/detector.pt)"
+            )
+        return ModelDetector(checkpoint, **kwargs)
     raise ValueError(f"detector={name!r} is not one of 'oracle', 'classical', 'model', 'none'")

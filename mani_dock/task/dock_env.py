@@ -98,8 +98,8 @@ class MobileDockEnv(BaseEnv):
       the episode on a wall beats -1/Max_s per step of searching, and PPO learns to crash.
 
     **Detection:** `detector=` picks who finds the pattern in the head camera ("oracle": the
-    segmentation render; "classical": OpenCV; "model": a fine-tuned checkpoint, given as
-    ``detector_kwargs=dict(checkpoint=PATH)``; "none"). The result is in
+    segmentation render; "classical": OpenCV; "model": a fine-tuned checkpoint, the shipped
+    models/detector.pt unless ``detector_kwargs=dict(checkpoint=PATH)``; "none"). The result is in
     ``obs["extra"]["detection"]`` as ``[found, cx/W, cy/H, w/W, h/H, score]``, in every obs mode.
     """
 
