@@ -15,7 +15,6 @@ collision_rate.
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 from dataclasses import dataclass
@@ -38,6 +37,7 @@ from mani_dock.learning.evaluation import (
 )
 from mani_dock.learning.policies import make_policy
 from mani_dock.paths import SHIPPED_DETECTOR
+from mani_dock.perception.coco import write_json_atomic
 from mani_dock.task.dock_env import CONTROL_FREQ
 
 
@@ -92,8 +92,7 @@ def _config(args: Args) -> dict:
     return config
 
 
-def make_env(args: Args, policy, out: Path) -> gym.Env:
-    detector = "none" if args.policy == "expert" else args.detector
+def make_env(args: Args, policy, out: Path, detector: str) -> gym.Env:
     steps = round(CONTROL_FREQ * args.time_limit_s)
     kwargs = dict(furniture=args.furniture, max_episode_steps=steps)
     if detector == "model":
@@ -163,14 +162,14 @@ def main(args: Args) -> dict:
             diff = {k: (saved.get(k), v) for k, v in config.items() if saved.get(k) != v}
             raise SystemExit(f"{out} holds another evaluation {diff}: pick another --out")
     else:
-        config_path.write_text(json.dumps(config, indent=1))
+        write_json_atomic(config_path, config)
     rows = [r for r in read_episodes(csv_path) if r["episode"] < args.episodes]
     write_episodes(csv_path, rows)  # drops a row a kill cut short
     done = {r["episode"] for r in rows}
     if done:
         print(f"resuming {out}: {len(done)} of {args.episodes} tasks done", flush=True)
     torch.set_num_threads(1)  # one process, batch 1: more threads only fight the renderer
-    env = make_env(args, policy, out)
+    env = make_env(args, policy, out, config["detector"])
     t0 = time.time()
     for i in range(args.episodes):
         if i in done:
@@ -196,9 +195,7 @@ def main(args: Args) -> dict:
         f"{100 * summary['success_rate']:.1f}% of {len(rows)} tasks"
     )
     plot_heatmap(rows, out / "heatmap.png", title)
-    tmp = out / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, out / "summary.json")
+    write_json_atomic(out / "summary.json", summary)
     print(json.dumps(summary))
     return summary
 

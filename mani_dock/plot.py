@@ -9,13 +9,14 @@ Prints the binned numbers as JSON (last line) so the figure can be checked witho
 from __future__ import annotations
 
 import json
-import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import tyro
+
+from mani_dock.learning.evaluation import save_figure
 
 SCORE_TAG, LENGTH_TAG = "train/return", "train/episode_len"
 
@@ -94,12 +95,7 @@ def main(args: Args) -> dict:
     for ax in (left, right):
         ax.grid(alpha=0.3)
         ax.legend()
-    fig.tight_layout()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(args.out.stem + ".tmp" + args.out.suffix)
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    os.replace(tmp, args.out)
+    save_figure(fig, args.out)
     summary = dict(out=str(args.out), window=args.window, curves=curves)
     print(json.dumps(summary))
     return summary

@@ -86,6 +86,20 @@ class Args:
     """extra MobileDock-v1 kwargs, e.g. max_episode_steps for quick tests"""
 
 
+# options a resumed run must keep
+RUN_DEFINING_ARGS = (
+    "reward",
+    "discrete",
+    "control_mode",
+    "num_envs",
+    "num_steps",
+    "obstacles",
+    "detector",
+    "bc_demos",
+    "bc_coef",
+)
+
+
 def save_atomic(path: Path, payload: dict) -> None:
     tmp = path.with_name(path.name + ".tmp")
     torch.save(payload, tmp)
@@ -124,11 +138,11 @@ def main(args: Args) -> dict:
     state = None
     if args.resume:  # check the run before starting any env
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
-        keys = ("reward", "discrete", "num_envs", "num_steps", "obstacles", "detector", "bc_coef")
-        keys += ("control_mode",)
-        for key in keys + ("bc_demos",):
-            if state["args"].get(key, str(getattr(Args(), key))) != str(getattr(args, key)):
-                raise SystemExit(f"--resume: this run was made with {key}={state['args'][key]}")
+        for key in RUN_DEFINING_ARGS:
+            # a key older runs lack was at its default then
+            saved = state["args"].get(key, str(getattr(Args(), key)))
+            if saved != str(getattr(args, key)):
+                raise SystemExit(f"--resume: this run was made with {key}={saved}")
     control_mode = resolve_control_mode(args.control_mode, args.discrete)
     demos = load_demos(args.bc_demos, device) if args.bc_demos is not None else None
     if demos is not None and demos["meta"].get("control_mode") != control_mode:

@@ -99,7 +99,15 @@ def plot_heatmap(rows: list[dict], path: Path, title: str) -> None:
     ax.set_ylabel("initial distance to the station (m)")
     ax.set_title(title, fontsize=9)
     fig.colorbar(image, ax=ax, label="docking success (%)")
+    save_figure(fig, path)
+
+
+def save_figure(fig, path: Path) -> None:
+    """Write a matplotlib figure to a temporary name, then rename; close it."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp" + path.suffix)
     fig.savefig(tmp, dpi=120)
     plt.close(fig)
