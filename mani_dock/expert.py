@@ -17,6 +17,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import gymnasium as gym
 import numpy as np
@@ -90,6 +91,15 @@ class DockingExpert:
         return float(np.clip(want - tilt, -Giraff.max_tilt_step, Giraff.max_tilt_step))
 
     def act(self) -> np.ndarray:
+        """[v, omega, tilt step], or [v, omega, tilt target] for the env's tilt-target
+        controller (the target is where the step would take the head)."""
+        action = self._act()
+        if self.env.control_mode == "pd_base_vel_tilt_pos":
+            tilt = float(self.env.agent.head_tilt[0])
+            action[2] = np.clip(tilt + action[2], *Giraff.tilt_limits)
+        return action
+
+    def _act(self) -> np.ndarray:
         x, y, yaw = (float(v) for v in self.env.agent.base_pose_2d[0])
         tilt = float(self.env.agent.head_tilt[0])
         d_tilt = self._tilt_action(x, y, yaw, tilt)
@@ -104,7 +114,7 @@ class DockingExpert:
             dist = math.hypot(target[0] - x, target[1] - y)
             if len(self.path) == 1 and dist < 0.05:
                 self.phase = "align"
-                return self.act()
+                return self._act()
             err = _wrap(math.atan2(target[1] - y, target[0] - x) - yaw)
             v = self.cruise_speed * max(0.0, math.cos(err)) ** 4 if abs(err) < 0.8 else 0.0
             if len(self.path) == 1:
@@ -117,7 +127,7 @@ class DockingExpert:
             err = _wrap(self.env.docking_heading - yaw)
             if abs(err) < 0.03:
                 self.phase = "approach"
-                return self.act()
+                return self._act()
             return np.array(
                 [0.0, np.clip(2.5 * err, -Giraff.max_yaw_rate, Giraff.max_yaw_rate), d_tilt],
                 np.float32,
@@ -147,6 +157,11 @@ class Args:
     record: Path | None = None
     """write demonstrations here (.npz) in PPO's observation format (rgb + state, oracle
     detector); --obs-mode is then PPO's"""
+    control_mode: Literal["pd_base_vel_tilt_delta", "pd_base_vel_tilt_pos"] = (
+        "pd_base_vel_tilt_delta"
+    )
+    """the robot's controller, and so the actions recorded: PPO's continuous default is the
+    tilt-target one (pd_base_vel_tilt_pos)"""
 
 
 def run_episode(env: gym.Env, expert: DockingExpert, seed: int, trace: list | None = None) -> dict:
@@ -184,7 +199,12 @@ def main(args: Args) -> dict:
     if args.record is not None and args.record.suffix != ".npz":
         raise SystemExit(f"--record {args.record}: demonstrations are written as .npz")
     if args.record is not None:
-        config = EnvConfig(num_envs=1, obstacles=args.obstacles, detector="oracle")
+        config = EnvConfig(
+            num_envs=1,
+            obstacles=args.obstacles,
+            detector="oracle",
+            control_mode=args.control_mode,
+        )
         env = _dock_env(config, furniture=args.furniture)
     else:
         env = gym.make(
@@ -194,6 +214,7 @@ def main(args: Args) -> dict:
             furniture=args.furniture,
             detector="none",  # the expert reads true poses: no need to render the head camera
             reward_mode="sparse",
+            control_mode=args.control_mode,
         )
     expert = DockingExpert(env.unwrapped)
     control_mode = env.unwrapped.control_mode

@@ -29,6 +29,7 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from mani_dock.learning.agent import DockingAgent
+from mani_dock.learning.curriculum import StartCurriculum
 from mani_dock.learning.demos import load_demos, to_branches
 from mani_dock.learning.envs import DockVectorEnv, EnvConfig, resolve_control_mode
 from mani_dock.learning.policies import policy_payload
@@ -69,7 +70,7 @@ class Args:
     max_grad_norm: float = 0.5
     target_kl: float = 0.1
     """stop an update early when the policy moved further than this"""
-    eval_every: int = 40
+    eval_every: int = 60
     """iterations between evaluations (0: never)"""
     eval_episodes: int = 4
     capture_video: bool = True
@@ -78,10 +79,20 @@ class Args:
     """expert demonstrations (python -m mani_dock.expert --record PATH) for PPO + BC"""
     bc_coef: float = 0.0
     """weight of the behaviour-cloning loss added to every PPO minibatch (ML-Agents' strength)"""
+    bc_steps: int = 0
+    """anneal that weight linearly to 0 over this many env steps (ML-Agents' steps; 0: keep it)"""
     runs_dir: Path = Path("runs")
     resume: bool = False
     device: str = "auto"
     sim_backend: str = "auto"
+    collision_penalty: float = 0.1
+    """subtracted from the shaped reward on a crash: enough to make crashing a loss, small enough
+    that it does not teach the policy to stand still (1.0 did: results/fig5_cpu_attempts.json)"""
+    curriculum: bool = True
+    """start training episodes close to and facing the station, widening to the full start
+    region as the policy docks (mani_dock.learning.curriculum); evaluation uses the full one"""
+    train_episode_steps: int = 500
+    """step limit of training episodes (evaluation keeps the paper's 1000 steps = 100 s)"""
     env_kwargs: dict[str, int] = field(default_factory=dict)
     """extra MobileDock-v1 kwargs, e.g. max_episode_steps for quick tests"""
 
@@ -97,7 +108,19 @@ RUN_DEFINING_ARGS = (
     "detector",
     "bc_demos",
     "bc_coef",
+    "bc_steps",
+    "collision_penalty",
+    "curriculum",
+    "train_episode_steps",
 )
+
+
+def bc_strength(coef: float, anneal_steps: int, global_step: int) -> float:
+    """The BC loss weight after `global_step` env steps: `coef`, falling linearly to 0 at
+    `anneal_steps` (0: constant), as ML-Agents' behavioral_cloning strength and steps."""
+    if not anneal_steps:
+        return coef
+    return coef * max(0.0, 1.0 - global_step / anneal_steps)
 
 
 def save_atomic(path: Path, payload: dict) -> None:
@@ -128,6 +151,10 @@ def main(args: Args) -> dict:
         )
     if (args.bc_demos is None) != (args.bc_coef == 0):
         raise SystemExit("behaviour cloning needs both --bc-demos PATH and --bc-coef > 0")
+    if args.collision_penalty < 0 or args.train_episode_steps <= 0:
+        raise SystemExit("--collision-penalty must be >= 0 and --train-episode-steps positive")
+    if args.bc_steps < 0:
+        raise SystemExit(f"--bc-steps must be >= 0, got {args.bc_steps}")
     if args.bc_coef < 0:
         raise SystemExit(f"--bc-coef must be >= 0, got {args.bc_coef}")
     run = args.runs_dir / args.exp_name
@@ -159,9 +186,10 @@ def main(args: Args) -> dict:
         control_mode=control_mode,
         reward_mode="normalized_dense" if args.reward == "shaped" else "sparse",
         sim_backend=args.sim_backend,
-        env_kwargs=dict(args.env_kwargs),
+        env_kwargs={"collision_penalty": args.collision_penalty, **args.env_kwargs},
     )
-    envs = DockVectorEnv(config, device)
+    train_kwargs = {"max_episode_steps": args.train_episode_steps, **config.env_kwargs}
+    envs = DockVectorEnv(EnvConfig(**{**asdict(config), "env_kwargs": train_kwargs}), device)
     eval_config = EnvConfig(
         **{
             **asdict(config),
@@ -182,6 +210,7 @@ def main(args: Args) -> dict:
         if args.discrete:
             demos["actions"] = to_branches(demos["actions"], torch.tensor(DEFAULT_STEPS))
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
+    curriculum = StartCurriculum() if args.curriculum else None
     iterations = args.total_timesteps // batch
     start_iteration, global_step = 0, 0
     if state is not None:
@@ -193,6 +222,8 @@ def main(args: Args) -> dict:
         optimizer.load_state_dict(state["optimizer"])
         start_iteration, global_step = state["iteration"], state["global_step"]
         torch.set_rng_state(state["torch_rng"])
+        if curriculum is not None and state.get("curriculum") is not None:
+            curriculum.load_state_dict(state["curriculum"])
         print(f"resuming {run} at iteration {start_iteration} ({global_step} steps)", flush=True)
     else:
         run.mkdir(parents=True, exist_ok=True)
@@ -200,6 +231,8 @@ def main(args: Args) -> dict:
             json.dumps({k: str(v) for k, v in asdict(args).items()}, indent=1)
         )
     writer = SummaryWriter(str(run), purge_step=global_step)
+    if curriculum is not None:
+        envs.set_start_ranges(**curriculum.ranges())
 
     n, t_len = args.num_envs, args.num_steps
     rgb_buf = torch.zeros((t_len, n, *obs_space["rgb"].shape), dtype=torch.uint8, device=device)
@@ -233,6 +266,8 @@ def main(args: Args) -> dict:
                 for key in ("return", "episode_len", "success_once", "fail_once"):
                     if key in ep:
                         writer.add_scalar(f"train/{key}", ep[key], global_step)
+                if curriculum is not None and curriculum.record(ep["success_once"] > 0):
+                    envs.set_start_ranges(**curriculum.ranges())
             global_step += n
         t_update = time.perf_counter()
         with torch.no_grad():  # generalized advantage estimation
@@ -250,6 +285,7 @@ def main(args: Args) -> dict:
         b_actions, b_logprobs = actions.flatten(0, 1), logprobs.flatten(0, 1)
         b_adv, b_returns, b_values = advantages.flatten(), returns.flatten(), values.flatten()
         mb = batch // args.num_minibatches
+        bc_weight = bc_strength(args.bc_coef, args.bc_steps, global_step)
         clipfracs = []
         for _ in range(args.update_epochs):
             order = torch.randperm(batch, device=device)
@@ -276,7 +312,7 @@ def main(args: Args) -> dict:
                     bc_loss = agent.bc_loss(
                         {"rgb": demos["rgb"][d], "state": demos["state"][d]}, demos["actions"][d]
                     )
-                    loss = loss + args.bc_coef * bc_loss
+                    loss = loss + bc_weight * bc_loss
                 optimizer.zero_grad()
                 loss.backward()
                 nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
@@ -288,6 +324,8 @@ def main(args: Args) -> dict:
         var_y = b_returns.var()
         explained = float("nan") if var_y == 0 else 1 - (b_returns - b_values).var() / var_y
         writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], global_step)
+        if curriculum is not None:
+            writer.add_scalar("charts/curriculum_level", curriculum.level, global_step)
         writer.add_scalar("losses/value_loss", v_loss.item(), global_step)
         writer.add_scalar("losses/policy_loss", pg_loss.item(), global_step)
         writer.add_scalar("losses/entropy", entropy.mean().item(), global_step)
@@ -296,13 +334,19 @@ def main(args: Args) -> dict:
         writer.add_scalar("losses/explained_variance", float(explained), global_step)
         if demos is not None:
             writer.add_scalar("losses/bc_loss", bc_loss.item(), global_step)
+            writer.add_scalar("charts/bc_weight", bc_weight, global_step)
         writer.add_scalar("time/rollout_time", t_update - t_rollout, global_step)
         writer.add_scalar("time/update_time", time.perf_counter() - t_update, global_step)
         writer.add_scalar("time/rollout_fps", batch / (t_update - t_rollout), global_step)
         sps = (global_step - start_iteration * batch) / (time.perf_counter() - t0)
         writer.add_scalar("time/steps_per_s", sps, global_step)
         success = np.mean([r["success_once"] for r in recent]) if recent else float("nan")
-        bar.set_postfix(steps=global_step, sps=f"{sps:.0f}", success=f"{success:.2f}")
+        bar.set_postfix(
+            steps=global_step,
+            sps=f"{sps:.0f}",
+            success=f"{success:.2f}",
+            **({"level": curriculum.level} if curriculum is not None else {}),
+        )
         if eval_envs is not None and (iteration + 1) % args.eval_every == 0:
             metrics = evaluate(agent, eval_envs, args.eval_episodes, 10**6 + iteration, device)
             for key, value in metrics.items():
@@ -323,6 +367,7 @@ def main(args: Args) -> dict:
                 torch_rng=torch.get_rng_state(),
                 args=saved_args,
                 obs_shapes=shapes,
+                curriculum=curriculum.state_dict() if curriculum is not None else None,
             ),
         )
     writer.close()

@@ -1,6 +1,7 @@
 """PPO end to end on two CPU env processes: a few iterations, evaluation, resume."""
 
 import json
+from pathlib import Path
 
 import pytest
 import torch
@@ -28,6 +29,7 @@ def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys):
     main(_args(tmp_path))
     state = torch.load(tmp_path / "tiny" / "ckpt.pt", weights_only=True)
     assert state["iteration"] == 2 and state["global_step"] == 32
+    assert state["curriculum"]["level"] == 0  # the start curriculum travels with the run
     assert json.loads((tmp_path / "tiny" / "args.json").read_text())["reward"] == "shaped"
     lines = [json.loads(x) for x in capsys.readouterr().out.splitlines() if x.startswith("{")]
     assert any("success_once" in x for x in lines)  # an evaluation ran
@@ -90,6 +92,38 @@ def test_behaviour_cloning_options_are_checked(tmp_path, demos):
     with pytest.raises(SystemExit, match="does not exist"):
         main(_args(tmp_path, bc_demos=tmp_path / "none.npz", bc_coef=0.5))
     assert not (tmp_path / "tiny").exists()
+
+
+def test_bc_strength_anneals_to_zero_and_stays_there():
+    from mani_dock.ppo import bc_strength
+
+    assert bc_strength(0.5, 0, 10**6) == 0.5
+    assert bc_strength(0.5, 100, 0) == 0.5
+    assert bc_strength(0.5, 100, 50) == pytest.approx(0.25)
+    assert bc_strength(0.5, 100, 150) == 0.0
+    with pytest.raises(SystemExit, match="--bc-steps"):
+        main(_args(Path("/nonexistent"), bc_steps=-1))
+
+
+def test_expert_records_tilt_targets_for_the_tilt_target_controller(tmp_path):
+    from mani_dock.expert import Args as ExpertArgs
+    from mani_dock.expert import main as expert_main
+    from mani_dock.learning.demos import load_demos
+    from mani_dock.task.robot import Giraff
+
+    path = tmp_path / "pos.npz"
+    summary = expert_main(
+        ExpertArgs(
+            episodes=1, seed=1, furniture=0, record=path, control_mode="pd_base_vel_tilt_pos"
+        )
+    )
+    assert summary["success_rate"] == 1.0  # the expert docks with either controller
+    data = load_demos(path)
+    assert data["meta"]["control_mode"] == "pd_base_vel_tilt_pos"
+    tilt = data["actions"][:, 2]
+    lo, hi = Giraff.tilt_limits
+    assert bool(((tilt >= lo) & (tilt <= hi)).all())
+    assert float(tilt.max()) > Giraff.max_tilt_step  # targets (about 1 rad when docked), not steps
 
 
 def test_control_mode_follows_the_action_kind():

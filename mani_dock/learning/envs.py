@@ -161,5 +161,12 @@ class DockVectorEnv:
                 )
         return done
 
+    def set_start_ranges(self, **ranges) -> None:
+        """MobileDock-v1.set_start_ranges in every env; it applies from their next reset."""
+        if self.gpu:
+            self.env.unwrapped.set_start_ranges(**ranges)
+        else:
+            self.env.call("set_start_ranges", **ranges)
+
     def close(self):
         self.env.close()

@@ -153,13 +153,6 @@ class MobileDockEnv(BaseEnv):
             raise ValueError(f"furniture must be a non-negative integer, got {furniture!r}")
         self.num_obstacles = int(obstacles)
         self.num_furniture = int(furniture)
-        self.start_distance = _check_range("start_distance", start_distance, lower=0.3)
-        self.start_bearing = tuple(
-            math.radians(v) for v in _check_range("start_bearing_deg", start_bearing_deg, -90, 90)
-        )
-        self.start_heading = tuple(
-            math.radians(v) for v in _check_range("start_heading_deg", start_heading_deg, -180, 180)
-        )
         self.start_tilt = _check_range("start_tilt", start_tilt, *Giraff.tilt_limits)
         if success_distance <= 0 or not 0 < success_heading_deg <= 180:
             raise ValueError(
@@ -177,11 +170,7 @@ class MobileDockEnv(BaseEnv):
             _check_range("room_depth", room_depth, lower=0.1),
             _check_range("room_width", room_width, lower=0.1),
         )
-        if self.room.depth[0] < self.start_distance[1] + 1.0:
-            raise ValueError(
-                f"room_depth min {self.room.depth[0]} leaves no room for start_distance max "
-                f"{self.start_distance[1]}: keep room_depth min >= start_distance max + 1"
-            )
+        self.set_start_ranges(start_distance, start_bearing_deg, start_heading_deg)
         if isinstance(pattern, dict):
             pattern = PatternSpec(**pattern)
         self.pattern_spec = pattern or PatternSpec()
@@ -213,6 +202,28 @@ class MobileDockEnv(BaseEnv):
             reconfiguration_freq=reconfiguration_freq,
             num_envs=num_envs,
             **kwargs,
+        )
+
+    def set_start_ranges(
+        self,
+        distance: tuple[float, float],
+        bearing_deg: tuple[float, float],
+        heading_deg: tuple[float, float],
+    ) -> None:
+        """Where the next episodes start (a training curriculum changes this between resets):
+        distance to the station (m), bearing from its normal and heading offset (degrees)."""
+        distance = _check_range("start_distance", distance, lower=0.3)
+        if self.room.depth[0] < distance[1] + 1.0:
+            raise ValueError(
+                f"room_depth min {self.room.depth[0]} leaves no room for start_distance max "
+                f"{distance[1]}: keep room_depth min >= start_distance max + 1"
+            )
+        self.start_distance = distance
+        self.start_bearing = tuple(
+            math.radians(v) for v in _check_range("start_bearing_deg", bearing_deg, -90, 90)
+        )
+        self.start_heading = tuple(
+            math.radians(v) for v in _check_range("start_heading_deg", heading_deg, -180, 180)
         )
 
     # ------------------------------------------------------------------ sensors and sim

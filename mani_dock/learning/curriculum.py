@@ -1,0 +1,90 @@
+"""A start curriculum for training: episodes begin close to the station and facing it, and the
+start region widens to the task's full one as the policy docks.
+
+Docking rewards a 5 cm, 10 degree arrival, which random exploration from 4 m and 60 degrees off
+almost never finds; from 0.5 m straight ahead it does, and what is learned there carries outwards.
+The evaluation always uses the full region.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+# MobileDock-v1's default (full) start region, in metres and degrees
+FULL_DISTANCE = (1.0, 4.0)
+FULL_BEARING_DEG = 45.0
+FULL_HEADING_DEG = 60.0
+# level 0: close, on the station's normal, facing it
+EASY_DISTANCE = (0.5, 1.0)
+EASY_BEARING_DEG = 5.0
+EASY_HEADING_DEG = 5.0
+
+
+def start_ranges(fraction: float) -> dict[str, tuple[float, float]]:
+    """The start region a `fraction` (0: easiest, 1: full) of the way to the task's own, as
+    MobileDock-v1.set_start_ranges' arguments."""
+    if not 0.0 <= fraction <= 1.0:
+        raise ValueError(f"curriculum fraction must lie in [0, 1], got {fraction}")
+
+    def lerp(easy: float, full: float) -> float:
+        return easy + fraction * (full - easy)
+
+    bearing = lerp(EASY_BEARING_DEG, FULL_BEARING_DEG)
+    heading = lerp(EASY_HEADING_DEG, FULL_HEADING_DEG)
+    return dict(
+        distance=(
+            lerp(EASY_DISTANCE[0], FULL_DISTANCE[0]),
+            lerp(EASY_DISTANCE[1], FULL_DISTANCE[1]),
+        ),
+        bearing_deg=(-bearing, bearing),
+        heading_deg=(-heading, heading),
+    )
+
+
+@dataclass
+class StartCurriculum:
+    """Moves up one of `levels` steps when `promote_at` of the last `window` training episodes
+    docked; the window restarts at each level, so a level is judged on its own episodes."""
+
+    levels: int = 10
+    promote_at: float = 0.6
+    window: int = 20
+    level: int = 0
+    recent: deque = field(default_factory=deque)
+
+    def __post_init__(self):
+        if self.levels < 1 or self.window < 1 or not 0.0 < self.promote_at <= 1.0:
+            raise ValueError(
+                f"curriculum needs levels >= 1, window >= 1 and promote_at in (0, 1], got "
+                f"{self.levels}, {self.window}, {self.promote_at}"
+            )
+        if not 0 <= self.level <= self.levels:
+            raise ValueError(f"curriculum level {self.level} is outside [0, {self.levels}]")
+        self.recent = deque(self.recent, maxlen=self.window)
+
+    @property
+    def fraction(self) -> float:
+        return self.level / self.levels
+
+    def ranges(self) -> dict[str, tuple[float, float]]:
+        return start_ranges(self.fraction)
+
+    def record(self, docked: bool) -> bool:
+        """Count one finished training episode; True when this moved the curriculum up."""
+        self.recent.append(bool(docked))
+        full = len(self.recent) == self.window
+        if self.level < self.levels and full and sum(self.recent) >= self.promote_at * self.window:
+            self.level += 1
+            self.recent.clear()
+            return True
+        return False
+
+    def state_dict(self) -> dict:
+        return dict(level=self.level, recent=[int(r) for r in self.recent])
+
+    def load_state_dict(self, state: dict) -> None:
+        if not 0 <= int(state["level"]) <= self.levels:
+            raise ValueError(f"curriculum level {state['level']} is outside [0, {self.levels}]")
+        self.level = int(state["level"])
+        self.recent = deque((bool(r) for r in state["recent"]), maxlen=self.window)

@@ -1,0 +1,77 @@
+"""The start curriculum: its region, its promotion rule, its state across a resume."""
+
+import inspect
+
+import pytest
+
+from mani_dock.learning.curriculum import (
+    FULL_BEARING_DEG,
+    FULL_DISTANCE,
+    FULL_HEADING_DEG,
+    StartCurriculum,
+    start_ranges,
+)
+from mani_dock.task.dock_env import MobileDockEnv
+
+
+def test_full_level_is_the_tasks_own_start_region():
+    defaults = inspect.signature(MobileDockEnv.__init__).parameters
+    assert start_ranges(1.0) == dict(
+        distance=defaults["start_distance"].default,
+        bearing_deg=defaults["start_bearing_deg"].default,
+        heading_deg=defaults["start_heading_deg"].default,
+    )
+    assert FULL_DISTANCE == (1.0, 4.0) and (FULL_BEARING_DEG, FULL_HEADING_DEG) == (45.0, 60.0)
+
+
+def test_region_widens_monotonically_from_close_and_facing():
+    easy = start_ranges(0.0)
+    assert easy["distance"][1] <= 1.0 and easy["heading_deg"][1] <= 5.0
+    previous = None
+    for f in (0.0, 0.25, 0.5, 0.75, 1.0):
+        r = start_ranges(f)
+        if previous is not None:
+            assert r["distance"][1] > previous["distance"][1]
+            assert r["bearing_deg"][1] > previous["bearing_deg"][1]
+            assert r["heading_deg"][0] < previous["heading_deg"][0]
+        previous = r
+    with pytest.raises(ValueError, match="fraction"):
+        start_ranges(1.5)
+
+
+def test_promotes_only_on_a_full_window_of_successes_and_stops_at_the_top():
+    c = StartCurriculum(levels=2, promote_at=0.5, window=4)
+    assert not any(c.record(True) for _ in range(1))  # 1 of 4: window not full
+    assert not c.record(False) and not c.record(False)
+    assert c.record(True) and c.level == 1  # 2 of 4 docked
+    assert len(c.recent) == 0  # the new level is judged on its own episodes
+    for _ in range(4):
+        c.record(True)
+    assert c.level == 2 and c.fraction == 1.0
+    assert not any(c.record(True) for _ in range(8)) and c.level == 2
+
+
+def test_state_round_trips_and_bad_states_are_refused():
+    c = StartCurriculum(levels=5, window=3)
+    c.level = 2
+    c.record(True)
+    d = StartCurriculum(levels=5, window=3)
+    d.load_state_dict(c.state_dict())
+    assert d.level == 2 and list(d.recent) == [True]
+    with pytest.raises(ValueError, match="level"):
+        d.load_state_dict(dict(level=9, recent=[]))
+    with pytest.raises(ValueError, match="promote_at"):
+        StartCurriculum(promote_at=0.0)
+
+
+def test_env_start_ranges_are_checked_before_use():
+    env = MobileDockEnv.__new__(MobileDockEnv)  # the check needs no simulator
+    from mani_dock.task.scene import RoomSpec
+
+    env.room = RoomSpec((5.0, 8.0), (5.0, 8.0))
+    env.set_start_ranges((1.0, 2.0), (-10.0, 10.0), (-20.0, 20.0))
+    assert env.start_distance == (1.0, 2.0)
+    with pytest.raises(ValueError, match="room_depth"):
+        env.set_start_ranges((1.0, 4.5), (-10.0, 10.0), (-20.0, 20.0))
+    with pytest.raises(ValueError, match="start_bearing_deg"):
+        env.set_start_ranges((1.0, 2.0), (-100.0, 10.0), (-20.0, 20.0))
