@@ -177,7 +177,7 @@ def test_driving_into_furniture_fails():
             break
     assert failed and not bool(info["success"])
     # the crash costs the collision penalty on top of the shaped term (at most 1/Max_s)
-    assert -1.0 - 1.01e-3 <= float(reward) <= -1.0 + 1.01e-3
+    assert -0.1 - 1.01e-3 <= float(reward) <= -0.1 + 1.01e-3
     env.close()
 
 

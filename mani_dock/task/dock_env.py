@@ -93,9 +93,10 @@ class MobileDockEnv(BaseEnv):
     - ``dense`` and ``normalized_dense`` (the same: the paper's reward is normalized already):
       the paper's extrinsic reward from the pattern detection every step
       (`mani_dock.reward.extrinsic_reward`, with Max_s = 1000 steps and Max_a the pattern's
-      area in the docked view) plus +1 on docking, and -`collision_penalty` (1) for the crash
+      area in the docked view) plus +1 on docking, and -`collision_penalty` (0.1) for the crash
       that ends an episode. The paper does not say what a crash costs; without a cost, ending
-      the episode on a wall beats -1/Max_s per step of searching, and PPO learns to crash.
+      the episode on a wall beats -1/Max_s per step of searching, and PPO learns to crash; at 1,
+      PPO learned to keep away from the station.
 
     **Detection:** `detector=` picks who finds the pattern in the head camera ("oracle": the
     segmentation render; "classical": OpenCV; "model": a fine-tuned checkpoint, the shipped
@@ -125,7 +126,7 @@ class MobileDockEnv(BaseEnv):
         start_tilt: tuple[float, float] = (0.1, 0.4),
         success_distance: float = 0.05,
         success_heading_deg: float = 10.0,
-        collision_penalty: float = 1.0,
+        collision_penalty: float = 0.1,
         camera_width: int = 128,
         camera_height: int = 96,
         camera_fov_deg: float = 60.0,
