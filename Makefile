@@ -1,7 +1,7 @@
 # Two entry points for a fresh machine: `make test` and `make train`. Both set up first.
 PY := .venv/bin/python
 
-.PHONY: setup test test-all lint train expert bench clean
+.PHONY: setup test test-all lint train bench clean
 
 setup:
 	bash scripts/setup.sh
@@ -16,9 +16,22 @@ test-all: setup
 lint: setup
 	$(PY) -m ruff check mani_dock tests scripts
 
-# Until the PPO trainer lands, the main job is the scripted expert through the paper's protocol.
-train: setup
-	$(PY) -m mani_dock.expert --episodes 20 --seed 0
+# The main job: expert demonstrations (1 min), then PPO on the shaped reward with the start
+# curriculum and annealed behaviour cloning (about 2 h 10 min on 2 cores; rerun after a kill
+# and it resumes), then the paper's evaluation on 100 tasks.
+DEMOS := data/demos/expert_tilt_pos.npz
+RUN := runs/ppo_shaped_bc
+
+$(DEMOS): | setup
+	$(PY) -m mani_dock.expert --episodes 60 --seed 50000 --control-mode pd_base_vel_tilt_pos \
+		--record $(DEMOS)
+
+train: setup $(DEMOS)
+	$(PY) -m mani_dock.ppo --exp-name ppo_shaped_bc --total-timesteps 300000 \
+		--bc-demos $(DEMOS) --bc-coef 0.5 --bc-steps 150000 \
+		$(if $(wildcard $(RUN)/ckpt.pt),--resume,)
+	$(PY) -m mani_dock.evaluate --checkpoint $(RUN)/policy.pt --episodes 100 --seed 100000 \
+		--out results/eval/make_train
 
 bench: setup
 	$(PY) scripts/bench_env.py

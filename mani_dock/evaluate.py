@@ -163,8 +163,10 @@ def main(args: Args) -> dict:
             raise SystemExit(f"{out} holds another evaluation {diff}: pick another --out")
     else:
         write_json_atomic(config_path, config)
-    rows = [r for r in read_episodes(csv_path) if r["episode"] < args.episodes]
-    write_episodes(csv_path, rows)  # drops a row a kill cut short
+    recorded = read_episodes(csv_path)
+    write_episodes(csv_path, recorded)  # drops a row a kill cut short
+    # a smaller --episodes summarizes the first tasks and keeps the rest on file
+    rows = [r for r in recorded if r["episode"] < args.episodes]
     done = {r["episode"] for r in rows}
     if done:
         print(f"resuming {out}: {len(done)} of {args.episodes} tasks done", flush=True)

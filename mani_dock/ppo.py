@@ -2,13 +2,16 @@
 
     python -m mani_dock.ppo                       # shaped reward, oracle detector, CPU envs
     python -m mani_dock.ppo --reward sparse       # the paper's plain-PPO baseline
-    python -m mani_dock.ppo --reward sparse --bc-demos data/demos/expert.npz --bc-coef 0.5
+    python -m mani_dock.ppo --reward sparse --bc-demos data/demos/expert.npz --bc-coef 0.5 \
+        --control-mode pd_base_vel_tilt_delta      # the paper's PPO + BC baseline
+    python -m mani_dock.ppo --bc-demos data/demos/expert_tilt_pos.npz --bc-coef 0.5 \
+        --bc-steps 150000 --exp-name ppo_shaped_bc  # what models/ppo_shaped.pt came from
     python -m mani_dock.ppo --exp-name NAME --resume
 
 Writes runs/NAME/args.json, runs/NAME/ckpt.pt (everything to resume), runs/NAME/policy.pt (the
-policy alone, for `mani_dock.evaluate`), both written atomically, videos of the evaluation
-episodes in runs/NAME/videos and TensorBoard logs with ManiSkill's names (charts/, losses/,
-train/, eval/, time/).
+policy alone, for `mani_dock.evaluate`) and policy_<step>.pt at every evaluation, all
+atomically, videos of the evaluation episodes in runs/NAME/videos and TensorBoard logs with
+ManiSkill's names (charts/, losses/, train/, eval/, time/).
 """
 
 from __future__ import annotations
@@ -347,7 +350,8 @@ def main(args: Args) -> dict:
             success=f"{success:.2f}",
             **({"level": curriculum.level} if curriculum is not None else {}),
         )
-        if eval_envs is not None and (iteration + 1) % args.eval_every == 0:
+        evaluated = eval_envs is not None and (iteration + 1) % args.eval_every == 0
+        if evaluated:
             metrics = evaluate(agent, eval_envs, args.eval_episodes, 10**6 + iteration, device)
             for key, value in metrics.items():
                 writer.add_scalar(f"eval/{key}", value, global_step)
@@ -356,7 +360,10 @@ def main(args: Args) -> dict:
                 flush=True,
             )
         saved_args = {k: str(v) for k, v in asdict(args).items()}
-        save_atomic(run / "policy.pt", policy_payload(agent, saved_args, shapes))
+        payload = policy_payload(agent, saved_args, shapes)
+        save_atomic(run / "policy.pt", payload)
+        if evaluated:  # the evaluated weights stay, as ManiSkill keeps ckpt_<iteration>.pt
+            save_atomic(run / f"policy_{global_step}.pt", payload)
         save_atomic(
             ckpt_path,
             dict(

@@ -77,6 +77,8 @@ def test_expert_protocol_resumes_and_refuses_another_config(tmp_path, capsys):
     assert "2 of 3 tasks done" in printed and printed.count("task ") == 1
     assert summary["episodes"] == 3 and json.loads(printed.splitlines()[-1])["episodes"] == 3
     assert len(read_episodes(out / "episodes.csv")) == 3
+    summary = main(Args(**{**base, "episodes": 1}))  # the first task only, nothing run or lost
+    assert summary["episodes"] == 1 and len(read_episodes(out / "episodes.csv")) == 3
     with pytest.raises(SystemExit, match="another evaluation"):
         main(Args(**{**base, "seed": 4}))
 

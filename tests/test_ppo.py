@@ -33,6 +33,7 @@ def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys):
     assert json.loads((tmp_path / "tiny" / "args.json").read_text())["reward"] == "shaped"
     lines = [json.loads(x) for x in capsys.readouterr().out.splitlines() if x.startswith("{")]
     assert any("success_once" in x for x in lines)  # an evaluation ran
+    assert (tmp_path / "tiny" / "policy_32.pt").exists()  # and its weights were kept
     with pytest.raises(SystemExit, match="--resume"):
         main(_args(tmp_path))
     main(_args(tmp_path, total_timesteps=48, resume=True, eval_every=0))
