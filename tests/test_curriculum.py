@@ -74,4 +74,5 @@ def test_env_start_ranges_are_checked_before_use():
     with pytest.raises(ValueError, match="room_depth"):
         env.set_start_ranges((1.0, 4.5), (-10.0, 10.0), (-20.0, 20.0))
     with pytest.raises(ValueError, match="start_bearing_deg"):
-        env.set_start_ranges((1.0, 2.0), (-100.0, 10.0), (-20.0, 20.0))
+        env.set_start_ranges((1.0, 3.0), (-100.0, 10.0), (-20.0, 20.0))
+    assert env.start_distance == (1.0, 2.0)  # a refused call changes nothing

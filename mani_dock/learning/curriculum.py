@@ -8,13 +8,17 @@ The evaluation always uses the full region.
 
 from __future__ import annotations
 
+import inspect
 from collections import deque
 from dataclasses import dataclass, field
 
-# MobileDock-v1's default (full) start region, in metres and degrees
-FULL_DISTANCE = (1.0, 4.0)
-FULL_BEARING_DEG = 45.0
-FULL_HEADING_DEG = 60.0
+from mani_dock.task.dock_env import MobileDockEnv
+
+# MobileDock-v1's default (full) start region, in metres and degrees, read from the env
+_DEFAULTS = inspect.signature(MobileDockEnv.__init__).parameters
+FULL_DISTANCE = tuple(_DEFAULTS["start_distance"].default)
+FULL_BEARING_DEG = float(_DEFAULTS["start_bearing_deg"].default[1])
+FULL_HEADING_DEG = float(_DEFAULTS["start_heading_deg"].default[1])
 # level 0: close, on the station's normal, facing it
 EASY_DISTANCE = (0.5, 1.0)
 EASY_BEARING_DEG = 5.0

@@ -213,19 +213,18 @@ class MobileDockEnv(BaseEnv):
     ) -> None:
         """Where the next episodes start (a training curriculum changes this between resets):
         distance to the station (m), bearing from its normal and heading offset (degrees)."""
+        # all checked before any is set, so a refused call leaves the env as it was
         distance = _check_range("start_distance", distance, lower=0.3)
+        bearing = _check_range("start_bearing_deg", bearing_deg, -90, 90)
+        heading = _check_range("start_heading_deg", heading_deg, -180, 180)
         if self.room.depth[0] < distance[1] + 1.0:
             raise ValueError(
                 f"room_depth min {self.room.depth[0]} leaves no room for start_distance max "
                 f"{distance[1]}: keep room_depth min >= start_distance max + 1"
             )
         self.start_distance = distance
-        self.start_bearing = tuple(
-            math.radians(v) for v in _check_range("start_bearing_deg", bearing_deg, -90, 90)
-        )
-        self.start_heading = tuple(
-            math.radians(v) for v in _check_range("start_heading_deg", heading_deg, -180, 180)
-        )
+        self.start_bearing = tuple(math.radians(v) for v in bearing)
+        self.start_heading = tuple(math.radians(v) for v in heading)
 
     # ------------------------------------------------------------------ sensors and sim
     @property
