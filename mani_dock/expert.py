@@ -3,9 +3,13 @@ knows the true poses of, drives to a staging pose in front of the station, align
 
     python -m mani_dock.expert --episodes 20 --obstacles 2 --seed 0
     python -m mani_dock.expert --episodes 20 --record data/demos/expert.npz   # for PPO + BC
+    python -m mani_dock.expert --episodes 200 --action-noise 0.3 --record data/demos/dart.npz
 
 It proves the task is solvable and its success detection real, and records demonstrations
 (`--record`: the observations PPO sees and the expert's actions, docked episodes only).
+With `--action-noise` the robot executes a perturbed action while the clean one is recorded
+(DART, Laskey et al. 2017): the demonstrations then also show how to recover from the small
+errors a cloned policy makes, instead of only the expert's own narrow path.
 Prints a line per episode and, last, a JSON summary.
 """
 
@@ -162,10 +166,33 @@ class Args:
     )
     """the robot's controller, and so the actions recorded: PPO's continuous default is the
     tilt-target one (pd_base_vel_tilt_pos)"""
+    action_noise: float = 0.0
+    """execute the expert's action plus Gaussian noise of this many half action ranges and
+    record the clean one (DART); 0: none"""
 
 
-def run_episode(env: gym.Env, expert: DockingExpert, seed: int, trace: list | None = None) -> dict:
-    """One task; with `trace`, append (obs, action) of every step to it."""
+def perturb(
+    action: np.ndarray, low: np.ndarray, high: np.ndarray, noise: float, rng: np.random.Generator
+) -> np.ndarray:
+    """`action` plus Gaussian noise of `noise` times half the action range, kept in the range."""
+    half = (high - low) / 2
+    return np.clip(action + noise * half * rng.standard_normal(action.shape), low, high).astype(
+        action.dtype
+    )
+
+
+def run_episode(
+    env: gym.Env,
+    expert: DockingExpert,
+    seed: int,
+    trace: list | None = None,
+    action_noise: float = 0.0,
+) -> dict:
+    """One task; with `trace`, append (obs, expert action) of every step to it. With
+    `action_noise`, the env executes a perturbed action (seeded by `seed`)."""
+    rng = np.random.default_rng(seed)
+    space = expert.env.single_action_space
+    low, high = (np.asarray(b, np.float32).reshape(-1) for b in (space.low, space.high))
     obs, _ = env.reset(seed=seed)
     expert.reset()
     u = expert.env
@@ -183,6 +210,8 @@ def run_episode(env: gym.Env, expert: DockingExpert, seed: int, trace: list | No
         action = expert.act()
         if trace is not None:
             trace.append((obs, action))
+        if action_noise:
+            action = perturb(action, low, high, action_noise, rng)
         obs, _, terminated, truncated, info = env.step(action)
         result["steps"] += 1
         if bool(terminated) or bool(truncated):
@@ -196,6 +225,8 @@ def run_episode(env: gym.Env, expert: DockingExpert, seed: int, trace: list | No
 def main(args: Args) -> dict:
     if args.episodes <= 0:
         raise SystemExit(f"--episodes must be positive, got {args.episodes}")
+    if not 0 <= args.action_noise <= 1:
+        raise SystemExit(f"--action-noise must be in [0, 1], got {args.action_noise}")
     if args.record is not None and args.record.suffix != ".npz":
         raise SystemExit(f"--record {args.record}: demonstrations are written as .npz")
     if args.record is not None:
@@ -222,7 +253,7 @@ def main(args: Args) -> dict:
     t0 = time.time()
     for i in range(args.episodes):
         trace = [] if args.record is not None else None
-        r = run_episode(env, expert, args.seed + i, trace)
+        r = run_episode(env, expert, args.seed + i, trace, args.action_noise)
         if trace and r["success"]:
             demos += trace
         results.append(r)
@@ -248,6 +279,7 @@ def main(args: Args) -> dict:
                 control_mode=control_mode,
                 seed=args.seed,
                 obstacles=args.obstacles,
+                action_noise=args.action_noise,
                 obs_shapes=dict(
                     rgb=list(demos[0][0]["rgb"].shape[1:]),
                     state=list(demos[0][0]["state"].shape[1:]),

@@ -6,6 +6,8 @@
         --control-mode pd_base_vel_tilt_delta      # the paper's PPO + BC baseline
     python -m mani_dock.ppo --bc-demos data/demos/expert_tilt_pos.npz --bc-coef 0.5 \
         --bc-steps 150000 --exp-name ppo_shaped_bc  # what models/ppo_shaped.pt came from
+    python -m mani_dock.ppo --init-from runs/bc_dart/policy.pt --bc-demos \
+        data/demos/dart_tilt_pos.npz --bc-coef 0.5 --exp-name ppo_bc_init  # fine-tune a BC policy
     python -m mani_dock.ppo --exp-name NAME --resume
 
 Writes runs/NAME/args.json, runs/NAME/ckpt.pt (everything to resume), runs/NAME/policy.pt (the
@@ -35,7 +37,7 @@ from mani_dock.learning.agent import DockingAgent
 from mani_dock.learning.curriculum import StartCurriculum
 from mani_dock.learning.demos import load_demos, to_branches
 from mani_dock.learning.envs import DockVectorEnv, EnvConfig, resolve_control_mode
-from mani_dock.learning.policies import policy_payload
+from mani_dock.learning.policies import load_policy_file, policy_payload
 from mani_dock.runs import check_run_folder, pick_device, seed_everything
 from mani_dock.task.actions import DEFAULT_STEPS
 
@@ -84,6 +86,9 @@ class Args:
     """weight of the behaviour-cloning loss added to every PPO minibatch (ML-Agents' strength)"""
     bc_steps: int = 0
     """anneal that weight linearly to 0 over this many env steps (ML-Agents' steps; 0: keep it)"""
+    init_from: Path | None = None
+    """start a new run from these policy weights (a policy.pt of mani_dock.bc or mani_dock.ppo)
+    instead of random ones"""
     runs_dir: Path = Path("runs")
     resume: bool = False
     device: str = "auto"
@@ -156,6 +161,8 @@ def main(args: Args) -> dict:
         raise SystemExit("behaviour cloning needs both --bc-demos PATH and --bc-coef > 0")
     if args.collision_penalty < 0 or args.train_episode_steps <= 0:
         raise SystemExit("--collision-penalty must be >= 0 and --train-episode-steps positive")
+    if args.init_from is not None and args.resume:
+        raise SystemExit("--init-from starts a new run; --resume continues one from its ckpt")
     if args.bc_steps < 0:
         raise SystemExit(f"--bc-steps must be >= 0, got {args.bc_steps}")
     if args.bc_coef < 0:
@@ -174,6 +181,17 @@ def main(args: Args) -> dict:
             if saved != str(getattr(args, key)):
                 raise SystemExit(f"--resume: this run was made with {key}={saved}")
     control_mode = resolve_control_mode(args.control_mode, args.discrete)
+    init = None
+    if args.init_from is not None:
+        init = load_policy_file(args.init_from, device)
+        made_with = dict(
+            discrete=init["args"].get("discrete"), control_mode=init["args"].get("control_mode")
+        )
+        if made_with != dict(discrete=str(args.discrete), control_mode=control_mode):
+            raise SystemExit(
+                f"--init-from {args.init_from} was made with {made_with}; this run uses "
+                f"discrete={args.discrete}, control_mode={control_mode}"
+            )
     demos = load_demos(args.bc_demos, device) if args.bc_demos is not None else None
     if demos is not None and demos["meta"].get("control_mode") != control_mode:
         raise SystemExit(
@@ -212,6 +230,12 @@ def main(args: Args) -> dict:
             )
         if args.discrete:
             demos["actions"] = to_branches(demos["actions"], torch.tensor(DEFAULT_STEPS))
+    if init is not None:
+        if init["obs_shapes"] != shapes:
+            raise SystemExit(
+                f"--init-from: policy observations {init['obs_shapes']} != the env's {shapes}"
+            )
+        agent.load_state_dict(init["agent"])
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
     curriculum = StartCurriculum() if args.curriculum else None
     iterations = args.total_timesteps // batch

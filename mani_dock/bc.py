@@ -1,0 +1,205 @@
+"""Offline behaviour cloning of the expert's demonstrations into the paper's policy network.
+
+    python -m mani_dock.expert --episodes 300 --action-noise 0.3 --seed 60000 \
+        --control-mode pd_base_vel_tilt_pos --record data/demos/dart_tilt_pos.npz
+    python -m mani_dock.bc --demos data/demos/dart_tilt_pos.npz --exp-name bc_dart
+    python -m mani_dock.evaluate --checkpoint runs/bc_dart/policy.pt --episodes 100
+    python -m mani_dock.ppo --init-from runs/bc_dart/policy.pt ...   # fine-tune with PPO
+
+The same `DockingAgent` PPO trains, fitted by ML-Agents' BC loss (`DockingAgent.bc_loss`) on
+minibatches of demonstrated steps; the last `--val-fraction` of the steps (the last episodes
+recorded) are held out and their loss is reported every epoch. Writes runs/NAME/policy.pt (the
+format `mani_dock.evaluate` and `mani_dock.ppo --init-from` read), ckpt.pt after every epoch
+(`--resume` continues from it) and TensorBoard logs (losses/bc_loss, losses/val_bc_loss).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+
+from mani_dock.learning.agent import DockingAgent
+from mani_dock.learning.demos import load_demos
+from mani_dock.learning.envs import EnvConfig, _dock_env
+from mani_dock.learning.policies import policy_payload
+from mani_dock.ppo import save_atomic
+from mani_dock.runs import check_run_folder, pick_device, seed_everything
+
+
+@dataclass
+class Args:
+    demos: Path = Path("data/demos/dart_tilt_pos.npz")
+    """demonstrations (python -m mani_dock.expert --record PATH)"""
+    exp_name: str = "bc"
+    """run name: runs/<exp_name>/"""
+    seed: int = 0
+    epochs: int = 20
+    batch_size: int = 256
+    learning_rate: float = 3e-4
+    weight_decay: float = 1e-4
+    val_fraction: float = 0.1
+    """the last steps of the file (its last episodes) held out to measure the fit"""
+    runs_dir: Path = Path("runs")
+    resume: bool = False
+    device: str = "auto"
+
+
+MIN_STD = 0.1  # of half the action range: PPO fine-tuning needs some exploration left
+
+
+def split(steps: int, val_fraction: float) -> tuple[slice, slice]:
+    """Train and held-out slices of `steps` demonstrated steps (held-out = the tail)."""
+    n_val = int(round(steps * val_fraction))
+    if steps - n_val <= 0:
+        raise ValueError(
+            f"{steps} steps leave nothing to train on with val_fraction {val_fraction}"
+        )
+    return slice(0, steps - n_val), slice(steps - n_val, steps)
+
+
+@torch.no_grad()
+def mean_loss(agent: DockingAgent, demos: dict, rows: slice, batch: int) -> float:
+    total, count = 0.0, 0
+    for start in range(rows.start, rows.stop, batch):
+        i = slice(start, min(start + batch, rows.stop))
+        n = i.stop - i.start
+        total += n * float(
+            agent.bc_loss({"rgb": demos["rgb"][i], "state": demos["state"][i]}, demos["actions"][i])
+        )
+        count += n
+    return total / max(count, 1)
+
+
+@torch.no_grad()
+def residual_log_std(agent: DockingAgent, demos: dict, rows: slice, batch: int) -> torch.Tensor:
+    """log of the RMS error of the policy's mean per action, in half action ranges (floored at
+    MIN_STD): the std a Gaussian policy fitted by maximum likelihood would have."""
+    squares = torch.zeros_like(agent.log_std)
+    for start in range(rows.start, rows.stop, batch):
+        i = slice(start, min(start + batch, rows.stop))
+        mean = torch.tanh(
+            agent.actor(agent.features({"rgb": demos["rgb"][i], "state": demos["state"][i]}))
+        )
+        target = ((demos["actions"][i] - agent.action_center) / agent.action_scale).clamp(-1, 1)
+        squares += ((mean - target) ** 2).sum(0)
+    return (squares / (rows.stop - rows.start)).sqrt().clamp(min=MIN_STD).log()
+
+
+def main(args: Args) -> dict:
+    if args.epochs <= 0 or args.batch_size <= 0 or args.learning_rate <= 0:
+        raise SystemExit("--epochs, --batch-size and --learning-rate must be positive")
+    if not 0 <= args.val_fraction < 1:
+        raise SystemExit(f"--val-fraction must be in [0, 1), got {args.val_fraction}")
+    run = args.runs_dir / args.exp_name
+    ckpt_path = run / "ckpt.pt"
+    check_run_folder(ckpt_path, args.resume, "a new --exp-name")
+    device = pick_device(args.device)
+    seed_everything(args.seed)
+    demos = load_demos(args.demos, device)
+    try:
+        train_rows, val_rows = split(len(demos["actions"]), args.val_fraction)
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
+    control_mode = demos["meta"]["control_mode"]
+    # the env tells the action box and checks the demos' observations are what it gives
+    env = _dock_env(EnvConfig(num_envs=1, detector="oracle", control_mode=control_mode))
+    obs_space = env.unwrapped.single_observation_space  # FlattenRGBD updates the base env's
+    action_space = env.unwrapped.single_action_space
+    env.close()
+    shapes = dict(rgb=list(obs_space["rgb"].shape), state=list(obs_space["state"].shape))
+    if demos["meta"]["obs_shapes"] != shapes:
+        raise SystemExit(
+            f"--demos observations {demos['meta']['obs_shapes']} != the env's {shapes}"
+        )
+    agent = DockingAgent(tuple(shapes["rgb"][:2]), shapes["state"][0], action_space).to(device)
+    agent.state_norm.update(demos["state"][train_rows])
+    optimizer = torch.optim.AdamW(
+        agent.parameters(), lr=args.learning_rate, weight_decay=args.weight_decay
+    )
+    start_epoch = 0
+    if args.resume:
+        state = torch.load(ckpt_path, map_location=device, weights_only=True)
+        if state["args"]["demos"] != str(args.demos):
+            raise SystemExit(f"--resume: this run was trained on {state['args']['demos']}")
+        agent.load_state_dict(state["agent"])
+        optimizer.load_state_dict(state["optimizer"])
+        torch.set_rng_state(state["torch_rng"])
+        start_epoch = state["epoch"]
+        print(f"resuming {run} at epoch {start_epoch}", flush=True)
+    else:
+        run.mkdir(parents=True, exist_ok=True)
+        (run / "args.json").write_text(
+            json.dumps({k: str(v) for k, v in asdict(args).items()}, indent=1)
+        )
+    writer = SummaryWriter(str(run), purge_step=start_epoch)
+    saved_args = {
+        **{k: str(v) for k, v in asdict(args).items()},
+        "control_mode": control_mode,
+        "discrete": "False",
+    }
+    arrays = {k: v for k, v in demos.items() if k != "meta"}
+    fit_rows = val_rows if val_rows.stop > val_rows.start else train_rows
+    n_train = train_rows.stop
+    val_loss = float("nan")
+    t0 = time.perf_counter()
+    for epoch in range(start_epoch, args.epochs):
+        agent.train()
+        order = torch.randperm(n_train, device=device)
+        total = 0.0
+        for start in range(0, n_train, args.batch_size):
+            idx = order[start : start + args.batch_size]
+            obs = {"rgb": demos["rgb"][idx], "state": demos["state"][idx]}
+            loss = agent.bc_loss(obs, demos["actions"][idx])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            total += loss.item() * len(idx)
+        train_loss = total / n_train
+        agent.eval()
+        if val_rows.stop > val_rows.start:
+            val_loss = mean_loss(agent, arrays, val_rows, args.batch_size)
+        with torch.no_grad():
+            agent.log_std.copy_(residual_log_std(agent, arrays, fit_rows, args.batch_size))
+        writer.add_scalar("losses/bc_loss", train_loss, epoch + 1)
+        writer.add_scalar("losses/val_bc_loss", val_loss, epoch + 1)
+        print(
+            json.dumps(
+                dict(
+                    epoch=epoch + 1,
+                    bc_loss=train_loss,
+                    val_bc_loss=val_loss,
+                    elapsed_s=round(time.perf_counter() - t0, 1),
+                )
+            ),
+            flush=True,
+        )
+        save_atomic(run / "policy.pt", policy_payload(agent, saved_args, shapes))
+        save_atomic(
+            ckpt_path,
+            dict(
+                agent=agent.state_dict(),
+                optimizer=optimizer.state_dict(),
+                epoch=epoch + 1,
+                torch_rng=torch.get_rng_state(),
+                args=saved_args,
+                obs_shapes=shapes,
+            ),
+        )
+    writer.close()
+    summary = dict(
+        run=str(run), epochs=args.epochs, steps=len(demos["actions"]), val_bc_loss=val_loss
+    )
+    print(json.dumps(summary))
+    return summary
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
+    sys.exit(0)

@@ -1,0 +1,101 @@
+"""Noisy expert demonstrations (DART), offline behaviour cloning, and PPO started from it."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from mani_dock.bc import Args, main, split
+
+
+def test_perturb_stays_in_the_action_box_and_is_seeded():
+    from mani_dock.expert import perturb
+
+    low, high = np.array([-0.5, -1.5, -0.35], np.float32), np.array([0.5, 1.5, 1.1], np.float32)
+    action = np.array([0.5, 0.0, 1.0], np.float32)
+    a = perturb(action, low, high, 0.3, np.random.default_rng(0))
+    b = perturb(action, low, high, 0.3, np.random.default_rng(0))
+    assert np.array_equal(a, b) and not np.array_equal(a, action)
+    assert bool(((a >= low) & (a <= high)).all()) and a.dtype == np.float32
+    many = np.stack([perturb(action, low, high, 0.3, np.random.default_rng(i)) for i in range(400)])
+    assert abs(float(np.std(many[:, 1])) - 0.3 * 1.5) < 0.06  # omega never hits its limits
+
+
+def test_split_holds_out_the_tail():
+    assert split(100, 0.1) == (slice(0, 90), slice(90, 100))
+    assert split(100, 0.0) == (slice(0, 100), slice(100, 100))
+    with pytest.raises(ValueError, match="nothing to train"):
+        split(1, 0.9)
+
+
+@pytest.fixture(scope="module")
+def dart_demos(tmp_path_factory):
+    from mani_dock.expert import Args as ExpertArgs
+    from mani_dock.expert import main as expert_main
+
+    path = tmp_path_factory.mktemp("dart") / "dart.npz"
+    summary = expert_main(
+        ExpertArgs(
+            episodes=2,
+            seed=3,
+            furniture=0,
+            record=path,
+            action_noise=0.3,
+            control_mode="pd_base_vel_tilt_pos",
+        )
+    )
+    assert summary["success_rate"] == 1.0  # the expert recovers from its perturbed actions
+    return path
+
+
+def test_bc_fits_the_demos_resumes_and_seeds_ppo(tmp_path, dart_demos, capsys):
+    from mani_dock.learning.demos import load_demos
+    from mani_dock.learning.policies import PPOPolicy
+    from mani_dock.ppo import Args as PPOArgs
+    from mani_dock.ppo import main as ppo_main
+
+    assert load_demos(dart_demos)["meta"]["action_noise"] == 0.3
+    args = dict(demos=dart_demos, exp_name="bc", runs_dir=tmp_path, epochs=3, batch_size=32)
+    main(Args(**args, device="cpu"))
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines() if x.startswith("{")]
+    losses = [x["bc_loss"] for x in lines if "epoch" in x]
+    assert len(losses) == 3 and losses[-1] < losses[0]  # it learns
+    policy = tmp_path / "bc" / "policy.pt"
+    assert PPOPolicy(policy).control_mode == "pd_base_vel_tilt_pos"
+    std = torch.load(policy, weights_only=True)["agent"]["log_std"].exp()
+    assert bool((std >= 0.1 - 1e-6).all()) and bool((std < 0.6).all())  # its residual, not -0.5
+    with pytest.raises(SystemExit, match="--resume"):
+        main(Args(**args))
+    main(Args(**{**args, "epochs": 4}, resume=True))
+    assert torch.load(tmp_path / "bc" / "ckpt.pt", weights_only=True)["epoch"] == 4
+
+    tiny = dict(
+        exp_name="ft",
+        runs_dir=tmp_path,
+        num_envs=2,
+        num_steps=8,
+        total_timesteps=16,
+        num_minibatches=2,
+        update_epochs=1,
+        eval_every=0,
+        env_kwargs=dict(max_episode_steps=6),
+    )
+    with pytest.raises(SystemExit, match="made with"):
+        ppo_main(PPOArgs(**tiny, init_from=policy, control_mode="pd_base_vel_tilt_delta"))
+    with pytest.raises(SystemExit, match="--init-from starts a new run"):
+        ppo_main(PPOArgs(**tiny, init_from=policy, resume=True))
+    ppo_main(PPOArgs(**tiny, init_from=policy, learning_rate=1e-12))
+    bc_w = torch.load(policy, weights_only=True)["agent"]["actor.weight"]
+    ft_w = torch.load(tmp_path / "ft" / "policy.pt", weights_only=True)["agent"]["actor.weight"]
+    assert torch.allclose(bc_w, ft_w, atol=1e-6)  # PPO started from the cloned weights
+
+
+def test_bc_refuses_bad_input_before_any_work(tmp_path):
+    with pytest.raises(SystemExit, match="does not exist"):
+        main(Args(demos=tmp_path / "none.npz", runs_dir=tmp_path))
+    with pytest.raises(SystemExit, match="--val-fraction"):
+        main(Args(val_fraction=1.0, runs_dir=tmp_path))
+    with pytest.raises(SystemExit, match="positive"):
+        main(Args(epochs=0, runs_dir=tmp_path))
+    assert not (tmp_path / "bc").exists()
