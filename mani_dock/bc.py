@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -29,8 +29,14 @@ from mani_dock.learning.agent import DockingAgent
 from mani_dock.learning.demos import load_demos
 from mani_dock.learning.envs import EnvConfig, _dock_env
 from mani_dock.learning.policies import policy_payload
-from mani_dock.ppo import save_atomic
-from mani_dock.runs import check_run_folder, pick_device, seed_everything
+from mani_dock.runs import (
+    arg_strings,
+    check_run_folder,
+    pick_device,
+    save_atomic,
+    seed_everything,
+    start_run_folder,
+)
 
 
 @dataclass
@@ -134,13 +140,10 @@ def main(args: Args) -> dict:
         start_epoch = state["epoch"]
         print(f"resuming {run} at epoch {start_epoch}", flush=True)
     else:
-        run.mkdir(parents=True, exist_ok=True)
-        (run / "args.json").write_text(
-            json.dumps({k: str(v) for k, v in asdict(args).items()}, indent=1)
-        )
+        start_run_folder(run, args)
     writer = SummaryWriter(str(run), purge_step=start_epoch)
     saved_args = {
-        **{k: str(v) for k, v in asdict(args).items()},
+        **arg_strings(args),
         "control_mode": control_mode,
         "discrete": "False",
     }

@@ -19,7 +19,6 @@ ManiSkill's names (charts/, losses/, train/, eval/, time/).
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -38,7 +37,14 @@ from mani_dock.learning.curriculum import StartCurriculum
 from mani_dock.learning.demos import load_demos, to_branches
 from mani_dock.learning.envs import DockVectorEnv, EnvConfig, resolve_control_mode
 from mani_dock.learning.policies import load_policy_file, policy_payload
-from mani_dock.runs import check_run_folder, pick_device, seed_everything
+from mani_dock.runs import (
+    arg_strings,
+    check_run_folder,
+    pick_device,
+    save_atomic,
+    seed_everything,
+    start_run_folder,
+)
 from mani_dock.task.actions import DEFAULT_STEPS
 
 
@@ -129,12 +135,6 @@ def bc_strength(coef: float, anneal_steps: int, global_step: int) -> float:
     if not anneal_steps:
         return coef
     return coef * max(0.0, 1.0 - global_step / anneal_steps)
-
-
-def save_atomic(path: Path, payload: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
 
 
 def evaluate(agent: DockingAgent, env: DockVectorEnv, episodes: int, seed: int, device) -> dict:
@@ -253,10 +253,7 @@ def main(args: Args) -> dict:
             curriculum.load_state_dict(state["curriculum"])
         print(f"resuming {run} at iteration {start_iteration} ({global_step} steps)", flush=True)
     else:
-        run.mkdir(parents=True, exist_ok=True)
-        (run / "args.json").write_text(
-            json.dumps({k: str(v) for k, v in asdict(args).items()}, indent=1)
-        )
+        start_run_folder(run, args)
     writer = SummaryWriter(str(run), purge_step=global_step)
     if curriculum is not None:
         envs.set_start_ranges(**curriculum.ranges())
@@ -383,7 +380,7 @@ def main(args: Args) -> dict:
                 json.dumps(dict(iteration=iteration + 1, global_step=global_step, **metrics)),
                 flush=True,
             )
-        saved_args = {k: str(v) for k, v in asdict(args).items()}
+        saved_args = arg_strings(args)
         payload = policy_payload(agent, saved_args, shapes)
         save_atomic(run / "policy.pt", payload)
         if evaluated:  # the evaluated weights stay, as ManiSkill keeps ckpt_<iteration>.pt

@@ -1,9 +1,13 @@
-"""What every long job shares: its device, its seeds, and the rule for reusing a run folder."""
+"""What every long job shares: its device, its seeds, its run folder and how it saves."""
 
 from __future__ import annotations
 
+import json
+import os
 import random
+from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -30,3 +34,21 @@ def check_run_folder(checkpoint: Path, resume: bool, other: str) -> None:
         )
     if resume and not checkpoint.exists():
         raise SystemExit(f"--resume: {checkpoint} does not exist")
+
+
+def arg_strings(args: Any) -> dict[str, str]:
+    """A dataclass of options as the strings saved beside a run (and compared on --resume)."""
+    return {k: str(v) for k, v in asdict(args).items()}
+
+
+def start_run_folder(run: Path, args: Any) -> None:
+    """Make a new run's folder and write its options to args.json."""
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "args.json").write_text(json.dumps(arg_strings(args), indent=1))
+
+
+def save_atomic(path: Path, payload: dict) -> None:
+    """torch.save to a temporary name, then rename: a kill never leaves half a checkpoint."""
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)

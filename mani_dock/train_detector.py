@@ -12,11 +12,10 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import random
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -30,7 +29,7 @@ from mani_dock.perception.coco import write_json_atomic
 from mani_dock.perception.data import PatternDataset, collate, eval_transforms, train_transforms
 from mani_dock.perception.metrics import coco_map, predict
 from mani_dock.perception.model import ARCHS, build_model, save_checkpoint
-from mani_dock.runs import check_run_folder, pick_device, seed_everything
+from mani_dock.runs import arg_strings, check_run_folder, pick_device, save_atomic, seed_everything
 
 
 @dataclass
@@ -144,12 +143,6 @@ def set_rng_state(state: dict) -> None:
     random.setstate((state["python_version"], tuple(state["python"]), None))
 
 
-def save_atomic(path: Path, payload: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
-
-
 def main(args: Args) -> dict:
     if args.epochs <= 0 or args.batch_size <= 0 or args.lr <= 0:
         raise SystemExit("--epochs, --batch-size and --lr must be positive")
@@ -207,7 +200,7 @@ def main(args: Args) -> dict:
         start_epoch, best = state["epoch"], state["best_map50"]
     else:
         args.out.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(args.out / "args.json", {k: str(v) for k, v in asdict(args).items()})
+        write_json_atomic(args.out / "args.json", arg_strings(args))
     writer = SummaryWriter(str(args.out / "tb"), purge_step=start_epoch * iters)
     history = []
     for epoch in range(start_epoch, args.epochs):
@@ -283,7 +276,7 @@ def main(args: Args) -> dict:
                 epoch=epoch + 1,
                 best_map50=best,
                 rng=rng_state(),
-                args={k: str(v) for k, v in asdict(args).items()},
+                args=arg_strings(args),
             ),
         )
         history.append(record)

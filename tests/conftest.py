@@ -33,3 +33,26 @@ def tiny_dataset(tmp_path_factory):
         )
     )
     return out
+
+
+@pytest.fixture
+def ppo_args():
+    """`ppo_args(runs_dir, **options)`: a PPO run of a few 16-step iterations on two CPU envs."""
+    from mani_dock.ppo import Args
+
+    def make(runs_dir, **kw):
+        base = dict(
+            exp_name="tiny",
+            runs_dir=runs_dir,
+            num_envs=2,
+            num_steps=8,
+            total_timesteps=32,
+            num_minibatches=2,
+            update_epochs=1,
+            eval_every=1,
+            eval_episodes=1,
+            env_kwargs=dict(max_episode_steps=6),
+        )
+        return Args(**{**base, **kw})
+
+    return make

@@ -49,10 +49,9 @@ def dart_demos(tmp_path_factory):
     return path
 
 
-def test_bc_fits_the_demos_resumes_and_seeds_ppo(tmp_path, dart_demos, capsys):
+def test_bc_fits_the_demos_resumes_and_seeds_ppo(tmp_path, dart_demos, capsys, ppo_args):
     from mani_dock.learning.demos import load_demos
     from mani_dock.learning.policies import PPOPolicy
-    from mani_dock.ppo import Args as PPOArgs
     from mani_dock.ppo import main as ppo_main
 
     assert load_demos(dart_demos)["meta"]["action_noise"] == 0.3
@@ -70,22 +69,14 @@ def test_bc_fits_the_demos_resumes_and_seeds_ppo(tmp_path, dart_demos, capsys):
     main(Args(**{**args, "epochs": 4}, resume=True))
     assert torch.load(tmp_path / "bc" / "ckpt.pt", weights_only=True)["epoch"] == 4
 
-    tiny = dict(
-        exp_name="ft",
-        runs_dir=tmp_path,
-        num_envs=2,
-        num_steps=8,
-        total_timesteps=16,
-        num_minibatches=2,
-        update_epochs=1,
-        eval_every=0,
-        env_kwargs=dict(max_episode_steps=6),
-    )
+    tiny = dict(exp_name="ft", total_timesteps=16, eval_every=0)
     with pytest.raises(SystemExit, match="made with"):
-        ppo_main(PPOArgs(**tiny, init_from=policy, control_mode="pd_base_vel_tilt_delta"))
+        ppo_main(
+            ppo_args(tmp_path, **tiny, init_from=policy, control_mode="pd_base_vel_tilt_delta")
+        )
     with pytest.raises(SystemExit, match="--init-from starts a new run"):
-        ppo_main(PPOArgs(**tiny, init_from=policy, resume=True))
-    ppo_main(PPOArgs(**tiny, init_from=policy, learning_rate=1e-12))
+        ppo_main(ppo_args(tmp_path, **tiny, init_from=policy, resume=True))
+    ppo_main(ppo_args(tmp_path, **tiny, init_from=policy, learning_rate=1e-12))
     bc_w = torch.load(policy, weights_only=True)["agent"]["actor.weight"]
     ft_w = torch.load(tmp_path / "ft" / "policy.pt", weights_only=True)["agent"]["actor.weight"]
     assert torch.allclose(bc_w, ft_w, atol=1e-6)  # PPO started from the cloned weights

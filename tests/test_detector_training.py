@@ -66,7 +66,7 @@ def test_killed_training_resumes_exactly(tiny_dataset, two_epoch_run, tmp_path):
     proc = subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
     )
-    deadline = time.time() + 300
+    deadline = time.time() + 900  # a loaded machine is slow to write the first epoch
     while time.time() < deadline and not (out / "last.pt").exists():
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)

@@ -6,27 +6,11 @@ from pathlib import Path
 import pytest
 import torch
 
-from mani_dock.ppo import Args, main
+from mani_dock.ppo import main
 
 
-def _args(tmp_path, **kw):
-    base = dict(
-        exp_name="tiny",
-        runs_dir=tmp_path,
-        num_envs=2,
-        num_steps=8,
-        total_timesteps=32,
-        num_minibatches=2,
-        update_epochs=1,
-        eval_every=1,
-        eval_episodes=1,
-        env_kwargs=dict(max_episode_steps=6),
-    )
-    return Args(**{**base, **kw})
-
-
-def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys):
-    main(_args(tmp_path))
+def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
+    main(ppo_args(tmp_path))
     state = torch.load(tmp_path / "tiny" / "ckpt.pt", weights_only=True)
     assert state["iteration"] == 2 and state["global_step"] == 32
     assert state["curriculum"]["level"] == 0  # the start curriculum travels with the run
@@ -35,19 +19,19 @@ def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys):
     assert any("success_once" in x for x in lines)  # an evaluation ran
     assert (tmp_path / "tiny" / "policy_32.pt").exists()  # and its weights were kept
     with pytest.raises(SystemExit, match="--resume"):
-        main(_args(tmp_path))
-    main(_args(tmp_path, total_timesteps=48, resume=True, eval_every=0))
+        main(ppo_args(tmp_path))
+    main(ppo_args(tmp_path, total_timesteps=48, resume=True, eval_every=0))
     state = torch.load(tmp_path / "tiny" / "ckpt.pt", weights_only=True)
     assert state["iteration"] == 3 and state["global_step"] == 48
     with pytest.raises(SystemExit, match="reward"):
-        main(_args(tmp_path, total_timesteps=64, resume=True, reward="sparse"))
+        main(ppo_args(tmp_path, total_timesteps=64, resume=True, reward="sparse"))
 
 
-def test_ppo_rejects_bad_options(tmp_path):
+def test_ppo_rejects_bad_options(tmp_path, ppo_args):
     with pytest.raises(SystemExit, match="minibatches"):
-        main(_args(tmp_path, num_steps=7, num_minibatches=4))
+        main(ppo_args(tmp_path, num_steps=7, num_minibatches=4))
     with pytest.raises(SystemExit, match="does not exist"):
-        main(_args(tmp_path, exp_name="none", resume=True))
+        main(ppo_args(tmp_path, exp_name="none", resume=True))
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +44,7 @@ def demos(tmp_path_factory):
     return path
 
 
-def test_ppo_with_behaviour_cloning_and_its_policy_evaluates(tmp_path, demos):
+def test_ppo_with_behaviour_cloning_and_its_policy_evaluates(tmp_path, demos, ppo_args):
     from mani_dock.evaluate import Args as EvalArgs
     from mani_dock.evaluate import main as evaluate
     from mani_dock.learning.demos import load_demos
@@ -69,9 +53,9 @@ def test_ppo_with_behaviour_cloning_and_its_policy_evaluates(tmp_path, demos):
     data = load_demos(demos)
     assert len(data["actions"]) > 50 and data["rgb"].dtype == torch.uint8
     with pytest.raises(SystemExit, match="pd_base_vel_tilt_delta actions"):
-        main(_args(tmp_path, bc_demos=demos, bc_coef=0.5))  # auto: a tilt target
+        main(ppo_args(tmp_path, bc_demos=demos, bc_coef=0.5))  # auto: a tilt target
     bc = dict(bc_demos=demos, bc_coef=0.5, control_mode="pd_base_vel_tilt_delta")
-    main(_args(tmp_path, reward="sparse", eval_every=0, **bc))
+    main(ppo_args(tmp_path, reward="sparse", eval_every=0, **bc))
     policy = tmp_path / "tiny" / "policy.pt"
     summary = evaluate(
         EvalArgs(checkpoint=policy, episodes=1, time_limit_s=1.0, out=tmp_path / "e")
@@ -85,17 +69,17 @@ def test_ppo_with_behaviour_cloning_and_its_policy_evaluates(tmp_path, demos):
         evaluate(EvalArgs(checkpoint=tmp_path / "other.pt", episodes=1, out=tmp_path / "f"))
 
 
-def test_behaviour_cloning_options_are_checked(tmp_path, demos):
+def test_behaviour_cloning_options_are_checked(tmp_path, demos, ppo_args):
     with pytest.raises(SystemExit, match="--bc-demos"):
-        main(_args(tmp_path, bc_coef=0.5))
+        main(ppo_args(tmp_path, bc_coef=0.5))
     with pytest.raises(SystemExit, match="--bc-demos"):
-        main(_args(tmp_path, bc_demos=demos))
+        main(ppo_args(tmp_path, bc_demos=demos))
     with pytest.raises(SystemExit, match="does not exist"):
-        main(_args(tmp_path, bc_demos=tmp_path / "none.npz", bc_coef=0.5))
+        main(ppo_args(tmp_path, bc_demos=tmp_path / "none.npz", bc_coef=0.5))
     assert not (tmp_path / "tiny").exists()
 
 
-def test_bc_strength_anneals_to_zero_and_stays_there():
+def test_bc_strength_anneals_to_zero_and_stays_there(ppo_args):
     from mani_dock.ppo import bc_strength
 
     assert bc_strength(0.5, 0, 10**6) == 0.5
@@ -103,7 +87,7 @@ def test_bc_strength_anneals_to_zero_and_stays_there():
     assert bc_strength(0.5, 100, 50) == pytest.approx(0.25)
     assert bc_strength(0.5, 100, 150) == 0.0
     with pytest.raises(SystemExit, match="--bc-steps"):
-        main(_args(Path("/nonexistent"), bc_steps=-1))
+        main(ppo_args(Path("/nonexistent"), bc_steps=-1))
 
 
 def test_expert_records_tilt_targets_for_the_tilt_target_controller(tmp_path):
