@@ -16,20 +16,28 @@ test-all: setup
 lint: setup
 	$(PY) -m ruff check mani_dock tests scripts
 
-# The main job: expert demonstrations (1 min), then PPO on the shaped reward with the start
-# curriculum and annealed behaviour cloning (about 2 h 10 min on 2 cores; rerun after a kill
-# and it resumes), then the paper's evaluation on 100 tasks.
-DEMOS := data/demos/expert_tilt_pos.npz
-RUN := runs/ppo_shaped_bc
+# The main job: noisy-expert demonstrations (DART, ~7 min), behaviour cloning into the paper's
+# network (~12 min), PPO on the shaped reward started from that policy, with the BC loss kept
+# (~1 h on 2 cores), then the paper's evaluation on 100 tasks. Rerun after a kill: each step
+# that finished is kept, and BC and PPO resume.
+DEMOS := data/demos/dart_tilt_pos.npz
+BC := runs/bc_dart
+RUN := runs/ppo_shaped_dart
 
 $(DEMOS): | setup
-	$(PY) -m mani_dock.expert --episodes 60 --seed 50000 --control-mode pd_base_vel_tilt_pos \
-		--record $(DEMOS)
+	$(PY) -m mani_dock.expert --episodes 300 --action-noise 0.3 --seed 60000 \
+		--control-mode pd_base_vel_tilt_pos --record $(DEMOS)
 
-train: setup $(DEMOS)
-	$(PY) -m mani_dock.ppo --exp-name ppo_shaped_bc --total-timesteps 300000 \
-		--bc-demos $(DEMOS) --bc-coef 0.5 --bc-steps 150000 \
-		$(if $(wildcard $(RUN)/ckpt.pt),--resume,)
+$(BC)/done: $(DEMOS)
+	$(PY) -m mani_dock.bc --demos $(DEMOS) --exp-name bc_dart --epochs 15 \
+		$(if $(wildcard $(BC)/ckpt.pt),--resume,)
+	touch $@
+
+train: setup $(BC)/done
+	$(PY) -m mani_dock.ppo --exp-name ppo_shaped_dart \
+		--bc-demos $(DEMOS) --bc-coef 0.5 --no-curriculum --learning-rate 1e-4 \
+		--total-timesteps 120000 --eval-every 30 --eval-episodes 8 \
+		$(if $(wildcard $(RUN)/ckpt.pt),--resume,--init-from $(BC)/policy.pt)
 	$(PY) -m mani_dock.evaluate --checkpoint $(RUN)/policy.pt --episodes 100 --seed 100000 \
 		--out results/eval/make_train
 

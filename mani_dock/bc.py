@@ -6,11 +6,13 @@
     python -m mani_dock.evaluate --checkpoint runs/bc_dart/policy.pt --episodes 100
     python -m mani_dock.ppo --init-from runs/bc_dart/policy.pt ...   # fine-tune with PPO
 
-The same `DockingAgent` PPO trains, fitted by ML-Agents' BC loss (`DockingAgent.bc_loss`) on
-minibatches of demonstrated steps; the last `--val-fraction` of the steps (the last episodes
-recorded) are held out and their loss is reported every epoch. Writes runs/NAME/policy.pt (the
-format `mani_dock.evaluate` and `mani_dock.ppo --init-from` read), ckpt.pt after every epoch
-(`--resume` continues from it) and TensorBoard logs (losses/bc_loss, losses/val_bc_loss).
+The same `DockingAgent` PPO trains (continuous actions), fitted by ML-Agents' BC loss
+(`DockingAgent.bc_loss`) on minibatches of demonstrated steps; the last `--val-fraction` of the
+steps (the last episodes recorded) are held out and their loss is reported every epoch. The
+policy's std is set to the held-out error of its mean, so PPO explores around what BC learnt.
+Writes runs/NAME/policy.pt (the format `mani_dock.evaluate` and `mani_dock.ppo --init-from`
+read), ckpt.pt after every epoch (`--resume` continues from it) and TensorBoard logs
+(losses/bc_loss, losses/val_bc_loss).
 """
 
 from __future__ import annotations
@@ -90,11 +92,8 @@ def residual_log_std(agent: DockingAgent, demos: dict, rows: slice, batch: int) 
     squares = torch.zeros_like(agent.log_std)
     for start in range(rows.start, rows.stop, batch):
         i = slice(start, min(start + batch, rows.stop))
-        mean = torch.tanh(
-            agent.actor(agent.features({"rgb": demos["rgb"][i], "state": demos["state"][i]}))
-        )
-        target = ((demos["actions"][i] - agent.action_center) / agent.action_scale).clamp(-1, 1)
-        squares += ((mean - target) ** 2).sum(0)
+        obs = {"rgb": demos["rgb"][i], "state": demos["state"][i]}
+        squares += (agent.mean_error(obs, demos["actions"][i]) ** 2).sum(0)
     return (squares / (rows.stop - rows.start)).sqrt().clamp(min=MIN_STD).log()
 
 

@@ -117,9 +117,16 @@ class DockingAgent(nn.Module):
             return sum(
                 nn.functional.cross_entropy(lg, actions[:, i].long()) for i, lg in enumerate(logits)
             )
-        mean = torch.tanh(self.actor(h))
+        return (self._mean_error(h, actions) ** 2).sum(-1).mean()
+
+    def mean_error(self, obs, actions: torch.Tensor) -> torch.Tensor:
+        """(N, A): the policy's mean minus the demonstrated action, in half action ranges
+        (continuous actions only)."""
+        return self._mean_error(self.features(obs), actions)
+
+    def _mean_error(self, h: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         target = ((actions - self.action_center) / self.action_scale).clamp(-1, 1)
-        return ((mean - target) ** 2).sum(-1).mean()
+        return torch.tanh(self.actor(h)) - target
 
     def act(self, obs, action: torch.Tensor | None = None, deterministic: bool = False):
         """(action, log-prob, entropy, value); with `action` given, that action's log-prob."""
