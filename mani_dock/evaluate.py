@@ -14,6 +14,7 @@ collision_rate.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import sys
 import time
@@ -75,6 +76,8 @@ def _check(args: Args) -> Path:
         raise SystemExit(f"--time-limit-s must be in (0, 100], got {args.time_limit_s}")
     if args.obstacles < 0 or args.furniture < 0 or args.videos < 0:
         raise SystemExit("--obstacles, --furniture and --videos must be >= 0")
+    if args.checkpoint is not None and not Path(args.checkpoint).is_file():
+        raise SystemExit(f"policy checkpoint {args.checkpoint} does not exist")
     if args.detector == "model" and not Path(args.detector_checkpoint).is_file():
         raise SystemExit(f"--detector model: no detector checkpoint at {args.detector_checkpoint}")
     name = "expert" if args.policy == "expert" else f"{args.policy}_{args.detector}"
@@ -83,12 +86,22 @@ def _check(args: Args) -> Path:
     return args.out or Path("results/eval") / f"{name}_obstacles{args.obstacles}"
 
 
+def file_digest(path: Path) -> str:
+    """The first 16 hex digits of a file's SHA-256: the weights, whatever the file is called."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
 def _config(args: Args) -> dict:
-    """What makes two runs the same evaluation (a resumed run must match it)."""
+    """What makes two runs the same evaluation (a resumed run must match it): the options and
+    the contents of the weights used, so a retrained model under the same name starts afresh."""
     keys = ("policy", "checkpoint", "obstacles", "seed", "detector", "furniture", "time_limit_s")
     config = {k: str(getattr(args, k)) for k in keys}
     if args.policy == "expert":
         config["detector"] = "none"
+    if args.checkpoint is not None:
+        config["checkpoint_sha256"] = file_digest(args.checkpoint)
+    if args.detector == "model":
+        config["detector_sha256"] = file_digest(args.detector_checkpoint)
     return config
 
 

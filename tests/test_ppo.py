@@ -63,6 +63,10 @@ def test_ppo_with_behaviour_cloning_and_its_policy_evaluates(tmp_path, demos, pp
     assert summary["episodes"] == 1 and summary["policy"] == "ppo"
     assert PPOPolicy(policy).control_mode == "pd_base_vel_tilt_delta"
     state = torch.load(policy, weights_only=True)
+    state["agent"]["actor.bias"] += 1.0
+    torch.save(state, policy)  # retrained under the same name: not the same evaluation
+    with pytest.raises(SystemExit, match="another evaluation"):
+        evaluate(EvalArgs(checkpoint=policy, episodes=1, time_limit_s=1.0, out=tmp_path / "e"))
     state["obs_shapes"]["state"] = [3]
     torch.save(state, tmp_path / "other.pt")
     with pytest.raises(SystemExit, match="trained on observations"):
