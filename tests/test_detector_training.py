@@ -19,11 +19,16 @@ TINY = dict(
     workers=0,
     max_iters_per_epoch=2,
     warmup_iters=2,
+    threads=1,  # the killed subprocess and the in-process resume must sum in the same order
 )
 
 
 def _train(data, out, **kw):
-    return train_detector.main(train_detector.Args(data=data, out=out, **{**TINY, **kw}))
+    threads = torch.get_num_threads()
+    try:
+        return train_detector.main(train_detector.Args(data=data, out=out, **{**TINY, **kw}))
+    finally:
+        torch.set_num_threads(threads)  # leave the other tests their threads
 
 
 @pytest.fixture(scope="module")
