@@ -16,9 +16,9 @@ test-all: setup
 lint: setup
 	$(PY) -m ruff check mani_dock tests scripts
 
-# The main job: noisy-expert demonstrations (DART, ~7 min), behaviour cloning into the paper's
-# network (~12 min), PPO on the shaped reward started from that policy, with the BC loss kept
-# (~1 h on 2 cores), then the paper's evaluation on 100 tasks. Rerun after a kill: each step
+# The main job: noisy-expert demonstrations (DART, ~10 min), behaviour cloning into the paper's
+# network (12-20 min), PPO on the shaped reward started from that policy, with the BC loss kept
+# (~1 h 10 min on 2 cores), then the paper's evaluation on 100 tasks. Rerun after a kill: each step
 # that finished is kept, and BC and PPO resume.
 DEMOS := data/demos/dart_tilt_pos.npz
 BC := runs/bc_dart
