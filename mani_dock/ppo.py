@@ -5,9 +5,11 @@
     python -m mani_dock.ppo --reward sparse --bc-demos data/demos/expert.npz --bc-coef 0.5 \
         --control-mode pd_base_vel_tilt_delta      # the paper's PPO + BC baseline
     python -m mani_dock.ppo --bc-demos data/demos/expert_tilt_pos.npz --bc-coef 0.5 \
-        --bc-steps 150000 --exp-name ppo_shaped_bc  # what models/ppo_shaped.pt came from
-    python -m mani_dock.ppo --init-from runs/bc_dart/policy.pt --bc-demos \
-        data/demos/dart_tilt_pos.npz --bc-coef 0.5 --exp-name ppo_bc_init  # fine-tune a BC policy
+        --bc-steps 150000 --exp-name ppo_shaped_bc  # annealed BC from scratch
+    python -m mani_dock.ppo --exp-name ppo_shaped_dart --init-from runs/bc_dart/policy.pt \
+        --bc-demos data/demos/dart_tilt_pos.npz --bc-coef 0.5 --no-curriculum \
+        --learning-rate 1e-4 --total-timesteps 120000 --eval-every 30 --eval-episodes 8
+        # from a cloned policy (mani_dock.bc): what models/ppo_shaped.pt came from
     python -m mani_dock.ppo --exp-name NAME --resume
 
 Writes runs/NAME/args.json, runs/NAME/ckpt.pt (everything to resume), runs/NAME/policy.pt (the
