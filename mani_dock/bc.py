@@ -73,28 +73,16 @@ def split(steps: int, val_fraction: float) -> tuple[slice, slice]:
 
 
 @torch.no_grad()
-def mean_loss(agent: DockingAgent, demos: dict, rows: slice, batch: int) -> float:
-    total, count = 0.0, 0
-    for start in range(rows.start, rows.stop, batch):
-        i = slice(start, min(start + batch, rows.stop))
-        n = i.stop - i.start
-        total += n * float(
-            agent.bc_loss({"rgb": demos["rgb"][i], "state": demos["state"][i]}, demos["actions"][i])
-        )
-        count += n
-    return total / max(count, 1)
-
-
-@torch.no_grad()
-def residual_log_std(agent: DockingAgent, demos: dict, rows: slice, batch: int) -> torch.Tensor:
-    """log of the RMS error of the policy's mean per action, in half action ranges (floored at
-    MIN_STD): the std a Gaussian policy fitted by maximum likelihood would have."""
+def mean_squared_error(agent: DockingAgent, demos: dict, rows: slice, batch: int) -> torch.Tensor:
+    """(A,): the mean squared error of the policy's mean per action over `rows`, in half action
+    ranges. Its sum is the BC loss; its root is the std a Gaussian policy fitted by maximum
+    likelihood would have."""
     squares = torch.zeros_like(agent.log_std)
     for start in range(rows.start, rows.stop, batch):
         i = slice(start, min(start + batch, rows.stop))
         obs = {"rgb": demos["rgb"][i], "state": demos["state"][i]}
         squares += (agent.mean_error(obs, demos["actions"][i]) ** 2).sum(0)
-    return (squares / (rows.stop - rows.start)).sqrt().clamp(min=MIN_STD).log()
+    return squares / (rows.stop - rows.start)
 
 
 def main(args: Args) -> dict:
@@ -146,7 +134,7 @@ def main(args: Args) -> dict:
         "control_mode": control_mode,
         "discrete": "False",
     }
-    arrays = {k: v for k, v in demos.items() if k != "meta"}
+    # the std is fitted on the held-out steps (the training ones when none are held out)
     fit_rows = val_rows if val_rows.stop > val_rows.start else train_rows
     n_train = train_rows.stop
     val_loss = float("nan")
@@ -165,10 +153,11 @@ def main(args: Args) -> dict:
             total += loss.item() * len(idx)
         train_loss = total / n_train
         agent.eval()
-        if val_rows.stop > val_rows.start:
-            val_loss = mean_loss(agent, arrays, val_rows, args.batch_size)
+        mse = mean_squared_error(agent, demos, fit_rows, args.batch_size)
+        if fit_rows is val_rows:
+            val_loss = float(mse.sum())
         with torch.no_grad():
-            agent.log_std.copy_(residual_log_std(agent, arrays, fit_rows, args.batch_size))
+            agent.log_std.copy_(mse.sqrt().clamp(min=MIN_STD).log())
         writer.add_scalar("losses/bc_loss", train_loss, epoch + 1)
         writer.add_scalar("losses/val_bc_loss", val_loss, epoch + 1)
         print(
