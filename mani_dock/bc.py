@@ -43,8 +43,8 @@ from mani_dock.runs import (
 
 @dataclass
 class Args:
-    demos: Path = Path("data/demos/dart_tilt_pos.npz")
-    """demonstrations (python -m mani_dock.expert --record PATH)"""
+    demos: tuple[Path, ...] = (Path("data/demos/dart_tilt_pos.npz"),)
+    """demonstrations (python -m mani_dock.expert --record PATH); several files are one set"""
     exp_name: str = "bc"
     """run name: runs/<exp_name>/"""
     seed: int = 0
@@ -101,8 +101,11 @@ def main(args: Args) -> dict:
     except ValueError as exc:
         raise SystemExit(str(exc)) from None
     control_mode = demos["meta"]["control_mode"]
+    memory = bool(demos["meta"].get("detection_memory", False))
     # the env tells the action box and checks the demos' observations are what it gives
-    env = _dock_env(EnvConfig(num_envs=1, detector="oracle", control_mode=control_mode))
+    env = _dock_env(
+        EnvConfig(num_envs=1, detector="oracle", control_mode=control_mode, detection_memory=memory)
+    )
     obs_space = env.unwrapped.single_observation_space  # FlattenRGBD updates the base env's
     action_space = env.unwrapped.single_action_space
     env.close()
@@ -119,7 +122,7 @@ def main(args: Args) -> dict:
     start_epoch = 0
     if args.resume:
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
-        if state["args"]["demos"] != str(args.demos):
+        if state["args"]["demos"] != arg_strings(args)["demos"]:
             raise SystemExit(f"--resume: this run was trained on {state['args']['demos']}")
         agent.load_state_dict(state["agent"])
         optimizer.load_state_dict(state["optimizer"])
@@ -133,6 +136,7 @@ def main(args: Args) -> dict:
         **arg_strings(args),
         "control_mode": control_mode,
         "discrete": "False",
+        "detection_memory": str(memory),
     }
     # the std is fitted on the held-out steps (the training ones when none are held out)
     fit_rows = val_rows if val_rows.stop > val_rows.start else train_rows

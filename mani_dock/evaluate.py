@@ -118,6 +118,7 @@ def make_env(args: Args, policy, out: Path, detector: str) -> gym.Env:
         detector=detector,
         discrete=policy.discrete,
         control_mode=policy.control_mode,
+        detection_memory=getattr(policy, "detection_memory", False),
         video_dir=str(out / "videos") if args.videos else None,
     )
     if policy.flat:

@@ -4,12 +4,16 @@ knows the true poses of, drives to a staging pose in front of the station, align
     python -m mani_dock.expert --episodes 20 --obstacles 2 --seed 0
     python -m mani_dock.expert --episodes 20 --record data/demos/expert.npz   # for PPO + BC
     python -m mani_dock.expert --episodes 200 --action-noise 0.3 --record data/demos/dart.npz
+    python -m mani_dock.expert --episodes 300 --action-noise 0.3 --blind-search \
+        --detection-memory --record data/demos/dart_memory.npz
 
 It proves the task is solvable and its success detection real, and records demonstrations
 (`--record`: the observations PPO sees and the expert's actions, docked episodes only).
 With `--action-noise` the robot executes a perturbed action while the clean one is recorded
 (DART, Laskey et al. 2017): the demonstrations then also show how to recover from the small
-errors a cloned policy makes, instead of only the expert's own narrow path.
+errors a cloned policy makes, instead of only the expert's own narrow path. With
+`--blind-search` it finds an out-of-view station as a mapless policy must (always turning left),
+and `--detection-memory` records the memory that lets a policy tell searching from driving on.
 Prints a line per episode and, last, a JSON summary.
 """
 
@@ -48,11 +52,14 @@ class DockingExpert:
     cruise_speed = 0.4
     approach_speed = 0.2
     lookahead = 0.35
+    search_yaw_rate = 1.2  # rad/s, turning left on the spot while the pattern is out of view
+    in_view = math.radians(25.0)  # pattern bearing that ends the search (the camera sees +-30)
 
-    def __init__(self, env: MobileDockEnv):
+    def __init__(self, env: MobileDockEnv, blind_search: bool = False):
         if env.num_envs != 1:
             raise ValueError("the expert drives one env at a time (num_envs=1)")
         self.env = env
+        self.blind_search = blind_search
         self.path: list[np.ndarray] = []
         self.phase = "drive"
 
@@ -84,7 +91,12 @@ class DockingExpert:
         start = env.agent.base_pose_2d[0, :2].cpu().numpy()
         path = astar(grid, start, self.staging)
         self.path = path[1:] if path else [self.staging]
-        self.phase = "drive"
+        self.phase = "search" if self.blind_search and not self._pattern_in_view() else "drive"
+
+    def _pattern_in_view(self) -> bool:
+        x, y, yaw = (float(v) for v in self.env.agent.base_pose_2d[0])
+        bearing = _wrap(math.atan2(-y, self.env.station_spec.pattern_x - x) - yaw)
+        return abs(bearing) < self.in_view
 
     def _tilt_action(self, x: float, y: float, yaw: float, tilt: float) -> float:
         """Keep the pattern in the middle of the image (privileged: its true height)."""
@@ -107,6 +119,12 @@ class DockingExpert:
         x, y, yaw = (float(v) for v in self.env.agent.base_pose_2d[0])
         tilt = float(self.env.agent.head_tilt[0])
         d_tilt = self._tilt_action(x, y, yaw, tilt)
+        if self.phase == "search":
+            # a policy without a map cannot know the shorter way round: always turn left
+            if self._pattern_in_view():
+                self.phase = "drive"
+                return self._act()
+            return np.array([0.0, self.search_yaw_rate, d_tilt], np.float32)
         if self.phase == "drive":
             # drop waypoints already reached, aim at the first one beyond the lookahead
             while (
@@ -169,6 +187,11 @@ class Args:
     action_noise: float = 0.0
     """execute the expert's action plus Gaussian noise of this many half action ranges and
     record the clean one (DART); 0: none"""
+    blind_search: bool = False
+    """when the pattern is out of view at the start, turn left on the spot until it is in view
+    (what a policy without a map can copy) instead of taking the shorter way the map shows"""
+    detection_memory: bool = False
+    """record the env's detection memory in the state (for PPO/BC with --detection-memory)"""
 
 
 def perturb(
@@ -229,12 +252,15 @@ def main(args: Args) -> dict:
         raise SystemExit(f"--action-noise must be in [0, 1], got {args.action_noise}")
     if args.record is not None and args.record.suffix != ".npz":
         raise SystemExit(f"--record {args.record}: demonstrations are written as .npz")
+    if args.detection_memory and args.record is None:
+        raise SystemExit("--detection-memory is an observation option: it needs --record")
     if args.record is not None:
         config = EnvConfig(
             num_envs=1,
             obstacles=args.obstacles,
             detector="oracle",
             control_mode=args.control_mode,
+            detection_memory=args.detection_memory,
         )
         env = _dock_env(config, furniture=args.furniture)
     else:
@@ -247,7 +273,7 @@ def main(args: Args) -> dict:
             reward_mode="sparse",
             control_mode=args.control_mode,
         )
-    expert = DockingExpert(env.unwrapped)
+    expert = DockingExpert(env.unwrapped, blind_search=args.blind_search)
     control_mode = env.unwrapped.control_mode
     results, demos = [], []
     t0 = time.time()
@@ -280,6 +306,8 @@ def main(args: Args) -> dict:
                 seed=args.seed,
                 obstacles=args.obstacles,
                 action_noise=args.action_noise,
+                blind_search=args.blind_search,
+                detection_memory=args.detection_memory,
                 obs_shapes=dict(
                     rgb=list(demos[0][0]["rgb"].shape[1:]),
                     state=list(demos[0][0]["state"].shape[1:]),

@@ -62,6 +62,9 @@ class Args:
     """who finds the pattern for the reward and the observation"""
     discrete: bool = False
     """the paper's discrete actions instead of continuous [v, omega, tilt]"""
+    detection_memory: bool = False
+    """give the policy the env's memory of its last detection (needed to tell "never seen" from
+    "just lost" the station; demonstrations and --init-from policies must match)"""
     control_mode: str = "auto"
     """auto: pd_base_vel_tilt_pos (a tilt target: exploration noise does not pile up into a head
     stuck on the floor or ceiling, as with tilt steps) or, with --discrete, the paper's tilt
@@ -88,8 +91,9 @@ class Args:
     eval_episodes: int = 4
     capture_video: bool = True
     """record the evaluation episodes (ManiSkill's RecordEpisode) in runs/<exp_name>/videos"""
-    bc_demos: Path | None = None
-    """expert demonstrations (python -m mani_dock.expert --record PATH) for PPO + BC"""
+    bc_demos: tuple[Path, ...] | None = None
+    """expert demonstrations (python -m mani_dock.expert --record PATH) for PPO + BC; several
+    files are one set"""
     bc_coef: float = 0.0
     """weight of the behaviour-cloning loss added to every PPO minibatch (ML-Agents' strength)"""
     bc_steps: int = 0
@@ -118,6 +122,7 @@ RUN_DEFINING_ARGS = (
     "reward",
     "discrete",
     "control_mode",
+    "detection_memory",
     "num_envs",
     "num_steps",
     "obstacles",
@@ -177,28 +182,38 @@ def main(args: Args) -> dict:
     state = None
     if args.resume:  # check the run before starting any env
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
+        now, defaults = arg_strings(args), arg_strings(Args())
         for key in RUN_DEFINING_ARGS:
             # a key older runs lack was at its default then
-            saved = state["args"].get(key, str(getattr(Args(), key)))
-            if saved != str(getattr(args, key)):
+            saved = state["args"].get(key, defaults[key])
+            if saved != now[key]:
                 raise SystemExit(f"--resume: this run was made with {key}={saved}")
     control_mode = resolve_control_mode(args.control_mode, args.discrete)
     init = None
     if args.init_from is not None:
         init = load_policy_file(args.init_from, device)
-        made_with = dict(
-            discrete=init["args"].get("discrete"), control_mode=init["args"].get("control_mode")
+        keys = ("discrete", "control_mode", "detection_memory")
+        made_with = {k: init["args"].get(k, str(getattr(Args(), k))) for k in keys}
+        this_run = dict(
+            discrete=str(args.discrete),
+            control_mode=control_mode,
+            detection_memory=str(args.detection_memory),
         )
-        if made_with != dict(discrete=str(args.discrete), control_mode=control_mode):
+        if made_with != this_run:
             raise SystemExit(
-                f"--init-from {args.init_from} was made with {made_with}; this run uses "
-                f"discrete={args.discrete}, control_mode={control_mode}"
+                f"--init-from {args.init_from} was made with {made_with}; this run uses {this_run}"
             )
     demos = load_demos(args.bc_demos, device) if args.bc_demos is not None else None
     if demos is not None and demos["meta"].get("control_mode") != control_mode:
         raise SystemExit(
             f"--bc-demos hold {demos['meta'].get('control_mode')} actions; this run uses "
             f"{control_mode} (pass --control-mode {demos['meta'].get('control_mode')})"
+        )
+    if demos is not None and demos["meta"].get("detection_memory", False) != args.detection_memory:
+        raise SystemExit(
+            f"--bc-demos were recorded with detection_memory="
+            f"{demos['meta'].get('detection_memory', False)}; this run has --detection-memory "
+            f"{args.detection_memory}"
         )
 
     config = EnvConfig(
@@ -207,6 +222,7 @@ def main(args: Args) -> dict:
         detector=args.detector,
         discrete=args.discrete,
         control_mode=control_mode,
+        detection_memory=args.detection_memory,
         reward_mode="normalized_dense" if args.reward == "shaped" else "sparse",
         sim_backend=args.sim_backend,
         env_kwargs={"collision_penalty": args.collision_penalty, **args.env_kwargs},

@@ -37,8 +37,15 @@ def check_run_folder(checkpoint: Path, resume: bool, other: str) -> None:
 
 
 def arg_strings(args: Any) -> dict[str, str]:
-    """A dataclass of options as the strings saved beside a run (and compared on --resume)."""
-    return {k: str(v) for k, v in asdict(args).items()}
+    """A dataclass of options as the strings saved beside a run (and compared on --resume);
+    a tuple of paths is space-separated, so one path reads as it did when options took one."""
+
+    def as_string(value: Any) -> str:
+        if isinstance(value, (tuple, list)) and all(isinstance(v, Path) for v in value):
+            return " ".join(str(v) for v in value)
+        return str(value)
+
+    return {k: as_string(v) for k, v in asdict(args).items()}
 
 
 def start_run_folder(run: Path, args: Any) -> None:

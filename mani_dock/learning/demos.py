@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -35,9 +36,39 @@ def save_demos(
     os.replace(tmp, path)
 
 
-def load_demos(path: Path, device: torch.device | str = "cpu") -> dict:
-    """{"rgb", "state", "actions"} tensors and "meta"; a clear error for anything else."""
-    path = Path(path)
+# what every file of one training set must agree on
+SHARED_META = ("control_mode", "detection_memory", "obs_shapes")
+
+
+def load_demos(paths: Path | Sequence[Path], device: torch.device | str = "cpu") -> dict:
+    """One or several demonstration files as one set: {"rgb", "state", "actions"} tensors and
+    "meta" (the files' own metas under "files"); a clear error for anything else, or for files
+    recorded with different controllers or observations."""
+    paths = [Path(paths)] if isinstance(paths, (str, Path)) else [Path(p) for p in paths]
+    if not paths:
+        raise SystemExit("no demonstrations file given")
+    sets = [_load_one(p, device) for p in paths]
+    first = sets[0]["meta"]
+    for path, demos in zip(paths[1:], sets[1:], strict=True):
+        for key in SHARED_META:
+            if demos["meta"].get(key) != first.get(key):
+                raise SystemExit(
+                    f"{path} has {key}={demos['meta'].get(key)}, {paths[0]} has {first.get(key)}:"
+                    " demonstrations trained together must share it"
+                )
+    if len(sets) == 1:
+        return dict(sets[0], meta=dict(first, files=[first]))
+    meta = {k: first.get(k) for k in SHARED_META} | dict(
+        format=DEMO_FORMAT,
+        steps=sum(d["meta"]["steps"] for d in sets),
+        episodes=sum(d["meta"].get("episodes", 0) for d in sets),
+        files=[d["meta"] for d in sets],
+    )
+    arrays = {k: torch.cat([d[k] for d in sets]) for k in ("rgb", "state", "actions")}
+    return dict(arrays, meta=meta)
+
+
+def _load_one(path: Path, device: torch.device | str) -> dict:
     if not path.is_file():
         raise SystemExit(
             f"--bc-demos {path} does not exist (record: python -m mani_dock.expert --record PATH)"

@@ -29,6 +29,8 @@ class EnvConfig:
     """auto: physx_cuda with a GPU and num_envs > 1, else physx_cpu (one env per process)"""
     control_mode: str = "pd_base_vel_tilt_delta"
     """the robot's controller (the discrete actions need the delta one)"""
+    detection_memory: bool = False
+    """add the robot's memory of its last detection to the state (MobileDock-v1's option)"""
     env_kwargs: dict = field(default_factory=dict)
     worker_threads: int = 1
     """torch threads in each CPU env process (0: torch's default, one per core)"""
@@ -64,6 +66,7 @@ def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
         obstacles=config.obstacles,
         detector=config.detector,
         control_mode=config.control_mode,
+        detection_memory=config.detection_memory,
         **make_kwargs,
         **config.env_kwargs,
     )

@@ -53,6 +53,7 @@ class PPOPolicy:
         self.control_mode = resolve_control_mode(
             self.args.get("control_mode", "pd_base_vel_tilt_delta"), self.discrete
         )
+        self.detection_memory = self.args.get("detection_memory") == "True"
         self.device = torch.device(device)
         self.agent: DockingAgent | None = None
 

@@ -23,6 +23,7 @@ from mani_dock.perception.detection import (
 )
 from mani_dock.reward import extrinsic_reward
 from mani_dock.task import geometry
+from mani_dock.task.memory import DetectionMemory
 from mani_dock.task.projection import docked_view
 from mani_dock.task.robot import Giraff
 from mani_dock.task.scene import (
@@ -102,6 +103,9 @@ class MobileDockEnv(BaseEnv):
     segmentation render; "classical": OpenCV; "model": a fine-tuned checkpoint, the shipped
     models/detector.pt unless ``detector_kwargs=dict(checkpoint=PATH)``; "none"). The result is in
     ``obs["extra"]["detection"]`` as ``[found, cx/W, cy/H, w/W, h/H, score]``, in every obs mode.
+    With ``detection_memory=True``, ``obs["extra"]["detection_memory"]`` adds what the robot
+    remembers: ``[seen, cx/W, cy/H, w/W, h/H, time since seen]`` of its last detection
+    (`mani_dock.task.memory`), so a policy can tell "never seen" from "just lost, to the left".
     """
 
     SUPPORTED_ROBOTS = ["giraff"]
@@ -138,6 +142,7 @@ class MobileDockEnv(BaseEnv):
         pattern: PatternSpec | dict | None = None,
         detector: str | PatternDetector | None = "oracle",
         detector_kwargs: dict | None = None,
+        detection_memory: bool = False,
         reconfiguration_freq: int | None = None,
         num_envs: int = 1,
         **kwargs,
@@ -191,6 +196,10 @@ class MobileDockEnv(BaseEnv):
         self.reward_max_steps = MAX_EPISODE_STEPS  # Max_s
         self._pending_detection: Detections | None = None
         self._last_detection: Detections | None = None
+        if detection_memory and self.detector is None:
+            raise ValueError("detection_memory=True needs a detector (detector='none' given)")
+        self.detection_memory = bool(detection_memory)
+        self._memory: DetectionMemory | None = None
         if reconfiguration_freq is None:
             # one CPU env: a new room every episode (cheap with primitives); GPU: keep the batch
             reconfiguration_freq = 1 if num_envs == 1 else 0
@@ -329,6 +338,10 @@ class MobileDockEnv(BaseEnv):
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         if self.detector is not None:
             self.detector.seed(int(self._episode_seed[0]))
+        if self.detection_memory:
+            if self._memory is None:
+                self._memory = DetectionMemory(self.num_envs, self.device)
+            self._memory.reset(env_idx)
         with torch.device(self.device):
             b = len(env_idx)
             room_min, room_max = self.room_min[env_idx], self.room_max[env_idx]
@@ -568,6 +581,9 @@ class MobileDockEnv(BaseEnv):
             w, h = self.head_camera.width, self.head_camera.height
             extra["detection"] = self._pending_detection.to_vector(w, h)
             self._last_detection = self._pending_detection
+            if self._memory is not None:
+                self._memory.update(extra["detection"], self.elapsed_steps)
+                extra["detection_memory"] = self._memory.features(self.elapsed_steps)
         self._pending_lidar = self._pending_detection = None
         if self.obs_mode_struct.use_state:
             pose2d = self.agent.base_pose_2d
