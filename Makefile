@@ -19,8 +19,9 @@ lint: setup
 # The main job: noisy-expert demonstrations (DART) with and without obstacles, where the expert
 # searches for an out-of-view station as a mapless policy must (~25 min), behaviour cloning into
 # the paper's network with the detection memory in its state (~20 min), PPO on the shaped reward
-# started from that policy, with the BC loss kept (~1 h 10 min on 2 cores), then the paper's
-# evaluation on 100 tasks. Rerun after a kill: each step that finished is kept, BC and PPO resume.
+# with 2 obstacles, started from that policy and keeping the BC loss (~1 h 10 min on 2 cores),
+# then the paper's evaluation on 100 tasks. Rerun after a kill: each step that finished is kept,
+# BC and PPO resume.
 DEMOS := data/demos/dart_memory.npz
 DEMOS_OBSTACLES := data/demos/dart_memory_obstacles2.npz
 RECORD := $(PY) -m mani_dock.expert --action-noise 0.3 --control-mode pd_base_vel_tilt_pos \
@@ -40,7 +41,7 @@ $(BC)/done: $(DEMOS) $(DEMOS_OBSTACLES)
 	touch $@
 
 train: setup $(BC)/done
-	$(PY) -m mani_dock.ppo --exp-name ppo_shaped_memory --detection-memory $(PPO_OPTIONS) \
+	$(PY) -m mani_dock.ppo --exp-name ppo_shaped_memory --detection-memory --obstacles 2 \
 		--bc-demos $(DEMOS) $(DEMOS_OBSTACLES) --bc-coef 0.5 --no-curriculum \
 		--learning-rate 1e-4 --total-timesteps 120000 --eval-every 30 --eval-episodes 8 \
 		$(if $(wildcard $(RUN)/ckpt.pt),--resume,--init-from $(BC)/policy.pt)

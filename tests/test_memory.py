@@ -114,3 +114,19 @@ def test_ppo_refuses_demos_or_weights_with_other_memory(tmp_path, ppo_args):
             ppo_args(tmp_path, bc_demos=(demos,), bc_coef=0.5, control_mode="pd_base_vel_tilt_pos")
         )
     assert not (tmp_path / "tiny").exists()
+
+
+def test_a_set_of_demo_files_is_saved_as_one_string():
+    from dataclasses import dataclass
+    from pathlib import Path
+
+    from mani_dock.runs import arg_strings
+
+    @dataclass
+    class Options:
+        demos: tuple[Path, ...] = (Path("a.npz"), Path("b.npz"))
+        one: tuple[Path, ...] = (Path("a.npz"),)
+        steps: tuple[int, ...] = (1, 2)
+
+    saved = arg_strings(Options())
+    assert saved == dict(demos="a.npz b.npz", one="a.npz", steps="(1, 2)")
