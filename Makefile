@@ -16,32 +16,41 @@ test-all: setup
 lint: setup
 	$(PY) -m ruff check mani_dock tests scripts
 
-# The main job: noisy-expert demonstrations (DART) with and without obstacles, where the expert
-# searches for an out-of-view station as a mapless policy must (~25 min), behaviour cloning into
-# the paper's network with the detection memory in its state (~20 min), PPO on the shaped reward
-# with 2 obstacles, started from that policy and keeping the BC loss (~1 h 10 min on 2 cores),
-# then the paper's evaluation on 100 tasks. Rerun after a kill: each step that finished is kept,
-# BC and PPO resume.
+# The main job: noisy-expert demonstrations (DART), where the expert searches for an out-of-view
+# station as a mapless policy must, 300 obstacle-free and 600 with 2 obstacles (~45 min),
+# behaviour cloning into the paper's network with the detection memory in its state (~25 min),
+# then PPO on the shaped reward started from that policy with the BC loss kept (~1 h 10 min on
+# 2 cores), and the paper's evaluation of both on 100 tasks. Rerun after a kill: each finished
+# step is kept, BC and PPO resume.
 DEMOS := data/demos/dart_memory.npz
-DEMOS_OBSTACLES := data/demos/dart_memory_obstacles2.npz
+DEMOS_OBSTACLES := data/demos/dart_memory_obstacles2.npz data/demos/dart_memory_obstacles2_b.npz \
+	data/demos/dart_memory_obstacles2_c.npz
 RECORD := $(PY) -m mani_dock.expert --action-noise 0.3 --control-mode pd_base_vel_tilt_pos \
 	--blind-search --detection-memory
-BC := runs/bc_memory
-RUN := runs/ppo_shaped_memory
+BC := runs/bc_memory_obstacles
+RUN := runs/ppo_shaped_memory_free
 
-$(DEMOS): | setup
+data/demos/dart_memory.npz: | setup
 	$(RECORD) --episodes 300 --seed 60000 --record $@
 
-$(DEMOS_OBSTACLES): | setup
+data/demos/dart_memory_obstacles2.npz: | setup
 	$(RECORD) --episodes 150 --obstacles 2 --seed 70000 --record $@
 
+data/demos/dart_memory_obstacles2_b.npz: | setup
+	$(RECORD) --episodes 225 --obstacles 2 --seed 71000 --record $@
+
+data/demos/dart_memory_obstacles2_c.npz: | setup
+	$(RECORD) --episodes 225 --obstacles 2 --seed 72000 --record $@
+
 $(BC)/done: $(DEMOS) $(DEMOS_OBSTACLES)
-	$(PY) -m mani_dock.bc --demos $(DEMOS) $(DEMOS_OBSTACLES) --exp-name bc_memory --epochs 15 \
-		$(if $(wildcard $(BC)/ckpt.pt),--resume,)
+	$(PY) -m mani_dock.bc --demos $(DEMOS) $(DEMOS_OBSTACLES) --exp-name $(notdir $(BC)) \
+		--epochs 8 $(if $(wildcard $(BC)/ckpt.pt),--resume,)
+	$(PY) -m mani_dock.evaluate --checkpoint $(BC)/policy.pt --episodes 100 --seed 100000 \
+		--out results/eval/make_train_bc
 	touch $@
 
 train: setup $(BC)/done
-	$(PY) -m mani_dock.ppo --exp-name ppo_shaped_memory --detection-memory --obstacles 2 \
+	$(PY) -m mani_dock.ppo --exp-name $(notdir $(RUN)) --detection-memory \
 		--bc-demos $(DEMOS) $(DEMOS_OBSTACLES) --bc-coef 0.5 --no-curriculum \
 		--learning-rate 1e-4 --total-timesteps 120000 --eval-every 30 --eval-episodes 8 \
 		$(if $(wildcard $(RUN)/ckpt.pt),--resume,--init-from $(BC)/policy.pt)
