@@ -29,7 +29,7 @@ from torch.utils.tensorboard import SummaryWriter
 
 from mani_dock.learning.agent import DockingAgent
 from mani_dock.learning.demos import load_demos
-from mani_dock.learning.envs import EnvConfig, _dock_env
+from mani_dock.learning.envs import LEGACY_LIDAR_POOLING, EnvConfig, _dock_env
 from mani_dock.learning.policies import policy_payload
 from mani_dock.runs import (
     arg_strings,
@@ -102,9 +102,16 @@ def main(args: Args) -> dict:
         raise SystemExit(str(exc)) from None
     control_mode = demos["meta"]["control_mode"]
     memory = bool(demos["meta"].get("detection_memory", False))
+    pooling = demos["meta"].get("lidar_pooling", LEGACY_LIDAR_POOLING)
     # the env tells the action box and checks the demos' observations are what it gives
     env = _dock_env(
-        EnvConfig(num_envs=1, detector="oracle", control_mode=control_mode, detection_memory=memory)
+        EnvConfig(
+            num_envs=1,
+            detector="oracle",
+            control_mode=control_mode,
+            detection_memory=memory,
+            lidar_pooling=pooling,
+        )
     )
     obs_space = env.unwrapped.single_observation_space  # FlattenRGBD updates the base env's
     action_space = env.unwrapped.single_action_space
@@ -137,6 +144,7 @@ def main(args: Args) -> dict:
         "control_mode": control_mode,
         "discrete": "False",
         "detection_memory": str(memory),
+        "lidar_pooling": pooling,
     }
     # the std is fitted on the held-out steps (the training ones when none are held out)
     fit_rows = val_rows if val_rows.stop > val_rows.start else train_rows

@@ -192,6 +192,8 @@ class Args:
     (what a policy without a map can copy) instead of taking the shorter way the map shows"""
     detection_memory: bool = False
     """record the env's detection memory in the state (for PPO/BC with --detection-memory)"""
+    lidar_pooling: Literal["min", "interpolate"] = "min"
+    """how the recorded laser beams read the scan (MobileDock-v1's lidar_pooling)"""
 
 
 def perturb(
@@ -261,6 +263,7 @@ def main(args: Args) -> dict:
             detector="oracle",
             control_mode=args.control_mode,
             detection_memory=args.detection_memory,
+            lidar_pooling=args.lidar_pooling,
         )
         env = _dock_env(config, furniture=args.furniture)
     else:
@@ -272,6 +275,7 @@ def main(args: Args) -> dict:
             detector="none",  # the expert reads true poses: no need to render the head camera
             reward_mode="sparse",
             control_mode=args.control_mode,
+            lidar_pooling=args.lidar_pooling,
         )
     expert = DockingExpert(env.unwrapped, blind_search=args.blind_search)
     control_mode = env.unwrapped.control_mode
@@ -308,6 +312,7 @@ def main(args: Args) -> dict:
                 action_noise=args.action_noise,
                 blind_search=args.blind_search,
                 detection_memory=args.detection_memory,
+                lidar_pooling=args.lidar_pooling,
                 obs_shapes=dict(
                     rgb=list(demos[0][0]["rgb"].shape[1:]),
                     state=list(demos[0][0]["state"].shape[1:]),

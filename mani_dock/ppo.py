@@ -37,7 +37,12 @@ from tqdm import tqdm
 from mani_dock.learning.agent import DockingAgent
 from mani_dock.learning.curriculum import StartCurriculum
 from mani_dock.learning.demos import load_demos, to_branches
-from mani_dock.learning.envs import DockVectorEnv, EnvConfig, resolve_control_mode
+from mani_dock.learning.envs import (
+    LEGACY_LIDAR_POOLING,
+    DockVectorEnv,
+    EnvConfig,
+    resolve_control_mode,
+)
 from mani_dock.learning.policies import load_policy_file, policy_payload
 from mani_dock.runs import (
     arg_strings,
@@ -65,6 +70,9 @@ class Args:
     detection_memory: bool = False
     """give the policy the env's memory of its last detection (needed to tell "never seen" from
     "just lost" the station; demonstrations and --init-from policies must match)"""
+    lidar_pooling: Literal["min", "interpolate"] = "min"
+    """how laser beams read the scan (MobileDock-v1's lidar_pooling; demonstrations and
+    --init-from policies must match)"""
     control_mode: str = "auto"
     """auto: pd_base_vel_tilt_pos (a tilt target: exploration noise does not pile up into a head
     stuck on the floor or ceiling, as with tilt steps) or, with --discrete, the paper's tilt
@@ -117,12 +125,16 @@ class Args:
     """extra MobileDock-v1 kwargs, e.g. max_episode_steps for quick tests"""
 
 
+# options that runs saved before they existed had at another value than today's default
+LEGACY_DEFAULTS = {"lidar_pooling": LEGACY_LIDAR_POOLING}
+
 # options a resumed run must keep
 RUN_DEFINING_ARGS = (
     "reward",
     "discrete",
     "control_mode",
     "detection_memory",
+    "lidar_pooling",
     "num_envs",
     "num_steps",
     "obstacles",
@@ -185,19 +197,22 @@ def main(args: Args) -> dict:
         now, defaults = arg_strings(args), arg_strings(Args())
         for key in RUN_DEFINING_ARGS:
             # a key older runs lack was at its default then
-            saved = state["args"].get(key, defaults[key])
+            saved = state["args"].get(key, LEGACY_DEFAULTS.get(key, defaults[key]))
             if saved != now[key]:
                 raise SystemExit(f"--resume: this run was made with {key}={saved}")
     control_mode = resolve_control_mode(args.control_mode, args.discrete)
     init = None
     if args.init_from is not None:
         init = load_policy_file(args.init_from, device)
-        keys = ("discrete", "control_mode", "detection_memory")
-        made_with = {k: init["args"].get(k, str(getattr(Args(), k))) for k in keys}
+        keys = ("discrete", "control_mode", "detection_memory", "lidar_pooling")
+        made_with = {
+            k: init["args"].get(k, LEGACY_DEFAULTS.get(k, str(getattr(Args(), k)))) for k in keys
+        }
         this_run = dict(
             discrete=str(args.discrete),
             control_mode=control_mode,
             detection_memory=str(args.detection_memory),
+            lidar_pooling=args.lidar_pooling,
         )
         if made_with != this_run:
             raise SystemExit(
@@ -215,6 +230,12 @@ def main(args: Args) -> dict:
             f"{demos['meta'].get('detection_memory', False)}; this run has --detection-memory "
             f"{args.detection_memory}"
         )
+    demo_pooling = demos and demos["meta"].get("lidar_pooling", LEGACY_LIDAR_POOLING)
+    if demos is not None and demo_pooling != args.lidar_pooling:
+        raise SystemExit(
+            f"--bc-demos were recorded with lidar_pooling={demo_pooling}; this run has "
+            f"--lidar-pooling {args.lidar_pooling}"
+        )
 
     config = EnvConfig(
         num_envs=args.num_envs,
@@ -223,6 +244,7 @@ def main(args: Args) -> dict:
         discrete=args.discrete,
         control_mode=control_mode,
         detection_memory=args.detection_memory,
+        lidar_pooling=args.lidar_pooling,
         reward_mode="normalized_dense" if args.reward == "shaped" else "sparse",
         sim_backend=args.sim_backend,
         env_kwargs={"collision_penalty": args.collision_penalty, **args.env_kwargs},

@@ -8,6 +8,8 @@ from mani_dock.task.sensors import (
     HeadCameraSpec,
     LidarSpec,
     beam_pixel_lookup,
+    beam_sector_pixels,
+    pool_beams,
     resample_beams,
     strip_ranges,
 )
@@ -81,3 +83,50 @@ def test_no_return_reads_max_range():
 def test_lidar_spec_rejects_bad_values(kwargs, word):
     with pytest.raises(ValueError, match=word):
         LidarSpec(**kwargs)
+
+
+@pytest.mark.parametrize("fov,beams", [(180, 90), (360, 120), (90, 10), (180, 400)])
+def test_beam_sectors_tile_the_scan(fov, beams):
+    """Each beam's sector holds the pixels within half a beam spacing of its ray (at least the
+    nearest), and every pixel inside the scan belongs to some beam."""
+    spec = LidarSpec(beams=beams, fov_deg=fov)
+    sectors = beam_sector_pixels(spec)
+    flat = spec.pixel_angles().reshape(-1)
+    assert sectors.shape[0] == beams
+    offset = flat[sectors] - spec.beam_angles()[:, None]
+    if fov >= 360:
+        offset = (offset + np.pi) % (2 * np.pi) - np.pi
+    nearest = np.abs(flat[None, :] - spec.beam_angles()[:, None]).min(1) if fov < 360 else 0
+    limit = np.maximum(spec.beam_spacing() / 2, nearest)
+    assert (np.abs(offset) <= limit[..., None] + 1e-9).all()
+    covered = np.zeros(flat.size, bool)
+    covered[sectors.reshape(-1)] = True
+    half = np.radians(fov) / 2 - spec.beam_spacing() / 2 if fov < 360 else np.inf
+    assert covered[np.abs(flat) <= half].all()
+
+
+def test_min_pooling_sees_a_leg_between_beam_rays():
+    """A 4 cm post 3 m away, centred between two beam rays: the ray-interpolated scan misses it,
+    the pooled one reads its distance."""
+    spec = LidarSpec(beams=90, fov_deg=180, max_range=8.0)
+    angles = spec.pixel_angles()
+    between = (spec.beam_angles()[44] + spec.beam_angles()[45]) / 2
+    on_post = np.abs(np.sin(angles - between)) * 3.0 < 0.02
+    assert on_post.any()
+    pixel_ranges = torch.tensor(np.where(on_post, 3.0, 6.0), dtype=torch.float32)[None]
+    pooled = pool_beams(
+        pixel_ranges, torch.as_tensor(beam_sector_pixels(spec)), spec.min_range, spec.max_range
+    )[0]
+    camera, pixel, weight = (torch.as_tensor(a) for a in beam_pixel_lookup(spec))
+    along_ray = resample_beams(
+        pixel_ranges, camera, pixel, weight.float(), spec.min_range, spec.max_range
+    )[0]
+    assert along_ray.min() > 5.9
+    assert pooled.min() == pytest.approx(3.0) and (pooled < 5.9).sum() <= 2
+    # away from the post both read the background
+    assert torch.allclose(pooled[:40], along_ray[:40])
+
+
+def test_pooling_rejects_unknown_mode():
+    with pytest.raises(ValueError, match="lidar_pooling"):
+        LidarSpec(pooling="max")

@@ -37,7 +37,7 @@ def save_demos(
 
 
 # what every file of one training set must agree on
-SHARED_META = ("control_mode", "detection_memory", "obs_shapes")
+SHARED_META = ("control_mode", "detection_memory", "lidar_pooling", "obs_shapes")
 
 
 def load_demos(paths: Path | Sequence[Path], device: torch.device | str = "cpu") -> dict:

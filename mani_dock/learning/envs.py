@@ -31,11 +31,17 @@ class EnvConfig:
     """the robot's controller (the discrete actions need the delta one)"""
     detection_memory: bool = False
     """add the robot's memory of its last detection to the state (MobileDock-v1's option)"""
+    lidar_pooling: str = "min"
+    """how laser beams read the scan: "min" of their sector or "interpolate" along the ray"""
     env_kwargs: dict = field(default_factory=dict)
     worker_threads: int = 1
     """torch threads in each CPU env process (0: torch's default, one per core)"""
     video_dir: str | None = None
     """record every episode's video here (ManiSkill's RecordEpisode)"""
+
+
+# what policies and demonstrations saved before MobileDock-v1 had `lidar_pooling` saw
+LEGACY_LIDAR_POOLING = "interpolate"
 
 
 def resolve_control_mode(control_mode: str, discrete: bool) -> str:
@@ -67,6 +73,7 @@ def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
         detector=config.detector,
         control_mode=config.control_mode,
         detection_memory=config.detection_memory,
+        lidar_pooling=config.lidar_pooling,
         **make_kwargs,
         **config.env_kwargs,
     )

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from mani_dock.learning.agent import DockingAgent
-from mani_dock.learning.envs import resolve_control_mode
+from mani_dock.learning.envs import LEGACY_LIDAR_POOLING, resolve_control_mode
 from mani_dock.task.robot import Giraff
 
 POLICY_FORMAT = "mani_dock.policy/1"
@@ -54,6 +54,7 @@ class PPOPolicy:
             self.args.get("control_mode", "pd_base_vel_tilt_delta"), self.discrete
         )
         self.detection_memory = self.args.get("detection_memory") == "True"
+        self.lidar_pooling = self.args.get("lidar_pooling", LEGACY_LIDAR_POOLING)
         self.device = torch.device(device)
         self.agent: DockingAgent | None = None
 

@@ -44,6 +44,8 @@ from mani_dock.task.sensors import (
     HeadCameraSpec,
     LidarSpec,
     beam_pixel_lookup,
+    beam_sector_pixels,
+    pool_beams,
     resample_beams,
     strip_ranges,
 )
@@ -106,6 +108,12 @@ class MobileDockEnv(BaseEnv):
     With ``detection_memory=True``, ``obs["extra"]["detection_memory"]`` adds what the robot
     remembers: ``[seen, cx/W, cy/H, w/W, h/H, time since seen]`` of its last detection
     (`mani_dock.task.memory`), so a policy can tell "never seen" from "just lost, to the left".
+
+    **Laser:** ``obs["extra"]["lidar"]`` holds `lidar_beams` ranges over `lidar_fov_deg`. With
+    ``lidar_pooling="min"`` (default) each beam reads the nearest return within half a beam
+    spacing of its ray, as a scan downsampled for a policy should: a 4 cm chair leg falls
+    between 2-degree beam rays beyond ~1.2 m. ``"interpolate"`` reads along the ray only: what
+    the older shipped policies saw (their checkpoints say so, and evaluation follows them).
     """
 
     SUPPORTED_ROBOTS = ["giraff"]
@@ -137,6 +145,7 @@ class MobileDockEnv(BaseEnv):
         lidar_beams: int = 90,
         lidar_fov_deg: float = 180.0,
         lidar_max_range: float = 8.0,
+        lidar_pooling: str = "min",
         room_depth: tuple[float, float] = (5.0, 8.0),
         room_width: tuple[float, float] = (5.0, 8.0),
         pattern: PatternSpec | dict | None = None,
@@ -171,7 +180,7 @@ class MobileDockEnv(BaseEnv):
             raise ValueError(f"collision_penalty must be >= 0, got {collision_penalty}")
         self.collision_penalty = float(collision_penalty)
         self.head_camera = HeadCameraSpec(camera_width, camera_height, camera_fov_deg)
-        self.lidar = LidarSpec(lidar_beams, lidar_fov_deg, lidar_max_range)
+        self.lidar = LidarSpec(lidar_beams, lidar_fov_deg, lidar_max_range, pooling=lidar_pooling)
         self.room = RoomSpec(
             _check_range("room_depth", room_depth, lower=0.1),
             _check_range("room_width", room_width, lower=0.1),
@@ -203,8 +212,10 @@ class MobileDockEnv(BaseEnv):
         if reconfiguration_freq is None:
             # one CPU env: a new room every episode (cheap with primitives); GPU: keep the batch
             reconfiguration_freq = 1 if num_envs == 1 else 0
-        self._beam_lookup = beam_pixel_lookup(self.lidar)  # numpy; torch copies made once below
-        self._beam_lookup_torch: dict[str, tuple[torch.Tensor, ...]] = {}
+        # numpy; torch copies made once per device in _read_lidar
+        self._beam_lookup = beam_pixel_lookup(self.lidar)
+        self._beam_sectors = beam_sector_pixels(self.lidar)
+        self._beam_lookup_torch: dict[str, tuple[torch.Tensor, ...]] = {}  # by pooling, device
         self._pending_lidar: torch.Tensor | None = None
         super().__init__(
             *args,
@@ -468,7 +479,15 @@ class MobileDockEnv(BaseEnv):
         ]
         # each strip: (N, 1, W, 3) int16 millimetres in the camera's OpenGL frame
         pixel_ranges = torch.stack([strip_ranges(s[:, 0]) for s in strips], 1)
-        key = str(pixel_ranges.device)
+        key = f"{self.lidar.pooling}:{pixel_ranges.device}"
+        if self.lidar.pooling == "min":
+            if key not in self._beam_lookup_torch:
+                sectors = torch.as_tensor(self._beam_sectors, device=pixel_ranges.device)
+                self._beam_lookup_torch[key] = (sectors,)
+            (sectors,) = self._beam_lookup_torch[key]
+            return pool_beams(pixel_ranges, sectors, self.lidar.min_range, self.lidar.max_range).to(
+                self.device
+            )
         if key not in self._beam_lookup_torch:
             camera, pixel, weight = self._beam_lookup
             self._beam_lookup_torch[key] = (

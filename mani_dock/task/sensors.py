@@ -2,7 +2,8 @@
 
 ManiSkill has no laser sensor and the GPU physics has no ray casts, so the scanner is a fan of
 one-pixel-high depth cameras (each under 180 degrees, as a pinhole camera must be) whose
-per-pixel distances are resampled to evenly spaced beams. It renders on both backends.
+per-pixel distances are pooled into evenly spaced beams: the nearest return in each beam's
+sector, or the range interpolated along its ray. It renders on both backends.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from mani_skill.utils.structs import Link, Pose
 HEAD_CAMERA_UID = "head_camera"
 LIDAR_UID_PREFIX = "lidar_"
 MAX_DEGREES_PER_LIDAR_CAMERA = 120.0  # pinhole distortion grows fast beyond this
+LIDAR_POOLING = ("min", "interpolate")
 
 
 @dataclass(frozen=True)
@@ -68,8 +70,13 @@ class LidarSpec:
     fov_deg: float = 180.0
     max_range: float = 8.0
     min_range: float = 0.05
+    # "min": each beam reads the nearest return in its angular sector, so a thin chair leg
+    # between two beam rays still shows; "interpolate": the range along the beam's ray
+    pooling: str = "min"
 
     def __post_init__(self):
+        if self.pooling not in LIDAR_POOLING:
+            raise ValueError(f"lidar_pooling must be one of {LIDAR_POOLING}, got {self.pooling!r}")
         if self.beams < 2:
             raise ValueError(f"lidar_beams must be >= 2, got {self.beams}")
         if not 0.0 < self.fov_deg <= 360.0:
@@ -103,6 +110,18 @@ class LidarSpec:
         if self.fov_deg >= 360.0:
             return -math.pi + 2 * math.pi * np.arange(self.beams) / self.beams
         return np.linspace(-half, half, self.beams)
+
+    def beam_spacing(self) -> float:
+        """Angle in rad between neighbouring beams."""
+        if self.fov_deg >= 360.0:
+            return 2 * math.pi / self.beams
+        return math.radians(self.fov_deg) / (self.beams - 1)
+
+    def pixel_angles(self) -> np.ndarray:
+        """(cameras, W) angle in rad of each strip pixel's ray in the laser frame."""
+        u = np.arange(self.pixels_per_camera) + 0.5
+        local = -np.arctan((u - self.pixels_per_camera / 2) / self.focal_px)
+        return self.camera_yaws()[:, None] + local[None, :]
 
     def camera_yaws(self) -> np.ndarray:
         half = math.radians(self.fov_deg) / 2
@@ -145,6 +164,37 @@ def beam_pixel_lookup(spec: LidarSpec) -> tuple[np.ndarray, np.ndarray, np.ndarr
     pixel = np.minimum(np.floor(u).astype(np.int64), width - 2)
     weight = u - pixel
     return camera, pixel, weight
+
+
+def beam_sector_pixels(spec: LidarSpec) -> np.ndarray:
+    """(beams, K) flat pixel indices (camera * W + u) of the pixels whose rays fall in each
+    beam's sector (within half a beam spacing of its ray), padded by repeating one of them.
+
+    Every beam gets at least the pixel nearest its ray, however few pixels there are.
+    """
+    angles = spec.beam_angles()
+    flat_angles = spec.pixel_angles().reshape(-1)
+    offset = flat_angles[None, :] - angles[:, None]
+    if spec.fov_deg >= 360.0:
+        offset = (offset + math.pi) % (2 * math.pi) - math.pi
+    in_sector = np.abs(offset) <= spec.beam_spacing() / 2
+    in_sector[np.arange(len(angles)), np.abs(offset).argmin(1)] = True
+    width = int(in_sector.sum(1).max())
+    sectors = np.empty((len(angles), width), dtype=np.int64)
+    for beam, row in enumerate(in_sector):
+        members = np.flatnonzero(row)
+        sectors[beam] = np.concatenate([members, np.full(width - len(members), members[0])])
+    return sectors
+
+
+def pool_beams(
+    pixel_ranges: torch.Tensor, sectors: torch.Tensor, min_range: float, max_range: float
+) -> torch.Tensor:
+    """(N, cameras, W) per-pixel distances -> (N, beams): the nearest return in each beam's
+    sector (`sectors` from `beam_sector_pixels`). No return or beyond range reads `max_range`."""
+    valid = (pixel_ranges >= min_range) & (pixel_ranges <= max_range)
+    pixel_ranges = torch.where(valid, pixel_ranges, torch.full_like(pixel_ranges, max_range))
+    return pixel_ranges.flatten(1)[:, sectors].amin(-1).clamp(min_range, max_range)
 
 
 def strip_ranges(position_mm: torch.Tensor) -> torch.Tensor:
