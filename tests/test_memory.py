@@ -1,5 +1,7 @@
 """The robot's memory of its last detection, the expert's blind search, and demo sets."""
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -68,10 +70,17 @@ def test_blind_search_turns_left_on_the_spot_then_docks(state_env):
     assert result["success"] and not result["collision"]
 
 
-def _fake_demos(path, memory: bool, steps: int = 5, control_mode="pd_base_vel_tilt_pos"):
+def _fake_demos(
+    path,
+    memory: bool,
+    steps: int = 5,
+    control_mode="pd_base_vel_tilt_pos",
+    pooling: str | None = None,
+):
     from mani_dock.learning.demos import save_demos
 
     state_dim = 10 + 6 * memory
+    pooled = {} if pooling is None else dict(lidar_pooling=pooling)
     save_demos(
         path,
         rgb=np.zeros((steps, 4, 4, 3), np.uint8),
@@ -82,6 +91,7 @@ def _fake_demos(path, memory: bool, steps: int = 5, control_mode="pd_base_vel_ti
             control_mode=control_mode,
             detection_memory=memory,
             obs_shapes=dict(rgb=[4, 4, 3], state=[state_dim]),
+            **pooled,
         ),
     )
     return path
@@ -114,6 +124,24 @@ def test_ppo_refuses_demos_or_weights_with_other_memory(tmp_path, ppo_args):
             ppo_args(tmp_path, bc_demos=(demos,), bc_coef=0.5, control_mode="pd_base_vel_tilt_pos")
         )
     assert not (tmp_path / "tiny").exists()
+
+
+def test_lidar_pooling_of_demos_and_shipped_policies_is_kept(tmp_path, ppo_args):
+    """Demos recorded before lidar pooling existed read along the ray: PPO with today's
+    default (min) refuses them, and the older shipped policies evaluate as they were trained."""
+    from mani_dock.learning.demos import load_demos
+    from mani_dock.learning.policies import PPOPolicy
+    from mani_dock.ppo import main
+
+    old = _fake_demos(tmp_path / "old.npz", memory=False)
+    with pytest.raises(SystemExit, match="lidar_pooling=interpolate"):
+        main(ppo_args(tmp_path, bc_demos=(old,), bc_coef=0.5, control_mode="pd_base_vel_tilt_pos"))
+    new = _fake_demos(tmp_path / "new.npz", memory=False, pooling="min")
+    with pytest.raises(SystemExit, match="lidar_pooling"):
+        load_demos([old, new])
+    root = Path(__file__).resolve().parents[1] / "models"
+    for name in ("ppo_shaped.pt", "bc_memory.pt"):
+        assert PPOPolicy(root / name).lidar_pooling == "interpolate"
 
 
 def test_a_set_of_demo_files_is_saved_as_one_string():
