@@ -223,7 +223,7 @@ def _set_recording(env: gym.Env, on: bool) -> None:
         if type(env).__name__ == "RecordEpisode":
             if env.save_video and not on:
                 env.flush_video()  # the last recorded task's video
-            env.save_video = on
+            env._save_video = on  # its public save_video is a read-only property
             return
         env = getattr(env, "env", None)
 

@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -89,6 +90,22 @@ def test_align_and_drive_runs_the_protocol(tmp_path):
     )
     assert summary["episodes"] == 1 and summary["detector"] == "oracle"
     assert 0.1 <= read_episodes(tmp_path / "ad" / "episodes.csv")[0]["time_s"] <= 2.0
+
+
+def test_videos_of_the_first_tasks_only(tmp_path):
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "v"
+    main(
+        Args(
+            checkpoint=root / "models/bc_memory.pt",
+            episodes=2,
+            videos=1,
+            time_limit_s=1.0,
+            furniture=0,
+            out=out,
+        )
+    )
+    assert len(list((out / "videos").glob("*.mp4"))) == 1
 
 
 def test_bad_options_fail_before_any_work(tmp_path):
