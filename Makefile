@@ -26,7 +26,7 @@ DEMOS := data/demos/dart_memory.npz
 DEMOS_OBSTACLES := data/demos/dart_memory_obstacles2.npz data/demos/dart_memory_obstacles2_b.npz \
 	data/demos/dart_memory_obstacles2_c.npz
 RECORD := $(PY) -m mani_dock.expert --action-noise 0.3 --control-mode pd_base_vel_tilt_pos \
-	--blind-search --detection-memory
+	--blind-search --detour-left --detection-memory
 BC := runs/bc_memory_obstacles
 RUN := runs/ppo_shaped_memory_free
 

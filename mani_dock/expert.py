@@ -35,7 +35,7 @@ import tyro
 import mani_dock  # noqa: F401  (registers MobileDock-v1)
 from mani_dock.learning.demos import save_demos
 from mani_dock.learning.envs import EnvConfig, _dock_env
-from mani_dock.planning import OccupancyGrid, astar
+from mani_dock.planning import OccupancyGrid, astar, fence_right_of
 from mani_dock.task.dock_env import MobileDockEnv
 from mani_dock.task.robot import Giraff
 
@@ -55,11 +55,12 @@ class DockingExpert:
     search_yaw_rate = 1.2  # rad/s, turning left on the spot while the pattern is out of view
     in_view = math.radians(25.0)  # pattern bearing that ends the search (the camera sees +-30)
 
-    def __init__(self, env: MobileDockEnv, blind_search: bool = False):
+    def __init__(self, env: MobileDockEnv, blind_search: bool = False, detour_left: bool = False):
         if env.num_envs != 1:
             raise ValueError("the expert drives one env at a time (num_envs=1)")
         self.env = env
         self.blind_search = blind_search
+        self.detour_left = detour_left
         self.path: list[np.ndarray] = []
         self.phase = "drive"
 
@@ -76,6 +77,7 @@ class DockingExpert:
             (st.depth / 2 + st.face_thickness, st.width / 2 + 0.02),
             inflate,
         )
+        obstacles = []
         for actors, halves in (
             (env.furniture, env.furniture_half),
             (env.obstacles, env.obstacle_half),
@@ -87,9 +89,17 @@ class DockingExpert:
                 q = actor.pose.q[0].cpu().numpy()
                 yaw = 2 * math.atan2(q[3], q[0])
                 grid.add_box(p[:2], yaw, halves[0, k].cpu().numpy(), inflate)
+                if actors is env.obstacles:
+                    obstacles.append(p[:2])
         self.staging = env.docked_base_xy.cpu().numpy() - np.array([self.staging_distance, 0.0])
         start = env.agent.base_pose_2d[0, :2].cpu().numpy()
-        path = astar(grid, start, self.staging)
+        path = None
+        if self.detour_left and obstacles:
+            ahead = self.staging - start
+            fenced = fence_right_of(grid, obstacles, math.atan2(ahead[1], ahead[0]), inflate)
+            path = astar(fenced, start, self.staging)
+        if path is None:
+            path = astar(grid, start, self.staging)
         self.path = path[1:] if path else [self.staging]
         self.phase = "search" if self.blind_search and not self._pattern_in_view() else "drive"
 
@@ -190,6 +200,9 @@ class Args:
     blind_search: bool = False
     """when the pattern is out of view at the start, turn left on the spot until it is in view
     (what a policy without a map can copy) instead of taking the shorter way the map shows"""
+    detour_left: bool = False
+    """pass every obstacle on its left (it stays on the robot's right) instead of on the shorter
+    side, which only the map tells when an obstacle sits near the straight line"""
     detection_memory: bool = False
     """record the env's detection memory in the state (for PPO/BC with --detection-memory)"""
     lidar_pooling: Literal["min", "interpolate"] = "min"
@@ -277,7 +290,9 @@ def main(args: Args) -> dict:
             control_mode=args.control_mode,
             lidar_pooling=args.lidar_pooling,
         )
-    expert = DockingExpert(env.unwrapped, blind_search=args.blind_search)
+    expert = DockingExpert(
+        env.unwrapped, blind_search=args.blind_search, detour_left=args.detour_left
+    )
     control_mode = env.unwrapped.control_mode
     results, demos = [], []
     t0 = time.time()
@@ -311,6 +326,7 @@ def main(args: Args) -> dict:
                 obstacles=args.obstacles,
                 action_noise=args.action_noise,
                 blind_search=args.blind_search,
+                detour_left=args.detour_left,
                 detection_memory=args.detection_memory,
                 lidar_pooling=args.lidar_pooling,
                 obs_shapes=dict(

@@ -55,6 +55,19 @@ class OccupancyGrid:
         self.occupied |= (gy < xy_min[1] + inflate) | (gy > xy_max[1] - inflate)
 
 
+def fence_right_of(
+    grid: OccupancyGrid, obstacles_xy, heading: float, inflate: float, reach: float = 10.0
+) -> OccupancyGrid:
+    """A copy of `grid` with a wall from each obstacle to the right of `heading` (rad), so a
+    path going that way passes every obstacle on its left: a rule a policy can copy from what
+    its laser sees, where the shorter side of an obstacle near the line only the map shows."""
+    fenced = OccupancyGrid(grid.occupied.copy(), grid.origin, grid.resolution)
+    right = np.array([math.sin(heading), -math.cos(heading)])
+    for xy in obstacles_xy:
+        fenced.add_box(np.asarray(xy) + right * reach / 2, heading, (0.01, reach / 2), inflate)
+    return fenced
+
+
 def astar(grid: OccupancyGrid, start_xy, goal_xy) -> list[np.ndarray] | None:
     """Shortest 8-connected path of world points from start to goal, or None. A start or goal
     inside an occupied cell is allowed (the robot may begin close to something)."""

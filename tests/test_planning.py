@@ -1,6 +1,6 @@
 import numpy as np
 
-from mani_dock.planning import OccupancyGrid, astar
+from mani_dock.planning import OccupancyGrid, astar, fence_right_of
 
 
 def test_astar_goes_around_a_box():
@@ -29,3 +29,24 @@ def test_rotated_box_and_walls():
     assert grid.occupied[grid.to_cell((0.1, 2.0))] and not grid.occupied[grid.to_cell((2.0, 2.0))]
     grid.add_box((2.0, 2.0), np.pi / 4, (1.0, 0.05), inflate=0.0)
     assert grid.occupied[grid.to_cell((2.5, 2.5))] and not grid.occupied[grid.to_cell((2.5, 1.5))]
+
+
+def _side(path, obstacle, ahead) -> float:
+    """> 0: the path's point nearest the obstacle lies left of the driving direction."""
+    pts = np.array(path)
+    d = pts[np.argmin(np.linalg.norm(pts - obstacle, axis=1))] - obstacle
+    return ahead[0] * d[1] - ahead[1] * d[0]
+
+
+def test_fence_makes_the_path_pass_obstacles_on_their_left():
+    """An obstacle just left of the straight line: the shortest path passes it on its right,
+    the fenced one on its left, whichever way the robot drives."""
+    for heading, obstacle in ((0.0, (0.0, 0.05)), (np.pi, (0.0, -0.05))):
+        grid = OccupancyGrid.empty((-2.0, -2.0), (2.0, 2.0), resolution=0.05)
+        grid.add_box(obstacle, 0.0, (0.15, 0.15), inflate=0.3)
+        ahead = np.array([np.cos(heading), np.sin(heading)])
+        start, goal = -1.5 * ahead, 1.5 * ahead
+        assert _side(astar(grid, start, goal), obstacle, ahead) < 0
+        fenced = fence_right_of(grid, [obstacle], heading, inflate=0.3)
+        assert _side(astar(fenced, start, goal), obstacle, ahead) > 0
+        assert not grid.occupied[grid.to_cell(obstacle - 1.0 * np.array([-ahead[1], ahead[0]]))]
