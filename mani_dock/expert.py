@@ -93,15 +93,28 @@ class DockingExpert:
                     obstacles.append(p[:2])
         self.staging = env.docked_base_xy.cpu().numpy() - np.array([self.staging_distance, 0.0])
         start = env.agent.base_pose_2d[0, :2].cpu().numpy()
-        path = None
+        self.grids = [grid]  # tried in turn: the fenced one first, if there is one
         if self.detour_left and obstacles:
             ahead = self.staging - start
-            fenced = fence_right_of(grid, obstacles, math.atan2(ahead[1], ahead[0]), inflate)
-            path = astar(fenced, start, self.staging)
-        if path is None:
-            path = astar(grid, start, self.staging)
-        self.path = path[1:] if path else [self.staging]
+            heading = math.atan2(ahead[1], ahead[0])
+            self.grids.insert(0, fence_right_of(grid, obstacles, heading, inflate))
+        self._plan()
         self.phase = "search" if self.blind_search and not self._pattern_in_view() else "drive"
+
+    def _plan(self) -> None:
+        here = self.env.agent.base_pose_2d[0, :2].cpu().numpy()
+        path = None
+        for grid in self.grids:
+            path = astar(grid, here, self.staging)
+            if path is not None:
+                break
+        self.path = path[1:] if path else [self.staging]
+
+    def replan(self) -> None:
+        """Plan the way to the staging point again from where the robot is now, after another
+        driver moved it (DAgger: the expert labels the states a learner visits)."""
+        if self.phase == "drive":
+            self._plan()
 
     def _pattern_in_view(self) -> bool:
         x, y, yaw = (float(v) for v in self.env.agent.base_pose_2d[0])
@@ -205,6 +218,12 @@ class Args:
     side, which only the map tells when an obstacle sits near the straight line"""
     detection_memory: bool = False
     """record the env's detection memory in the state (for PPO/BC with --detection-memory)"""
+    rollout: Path | None = None
+    """a policy checkpoint (BC or PPO) that drives the first steps of each recorded episode
+    while the expert labels every state, then hands over to the expert (DAgger, Ross et al.
+    2011): the demos then show the states the learner gets itself into, and the way out"""
+    rollout_steps: int = 30
+    """the --rollout policy drives a random 0..N steps of each episode (seeded)"""
     lidar_pooling: Literal["min", "interpolate"] = "min"
     """how the recorded laser beams read the scan (MobileDock-v1's lidar_pooling)"""
 
@@ -225,10 +244,15 @@ def run_episode(
     seed: int,
     trace: list | None = None,
     action_noise: float = 0.0,
+    learner=None,
+    learner_steps: int = 0,
 ) -> dict:
     """One task; with `trace`, append (obs, expert action) of every step to it. With
-    `action_noise`, the env executes a perturbed action (seeded by `seed`)."""
+    `action_noise`, the env executes a perturbed action (seeded by `seed`). With `learner` (a
+    policy with `act(obs)`), it drives the first 0..`learner_steps` steps (seeded) while the
+    expert, planning afresh each step, labels them; then the expert drives."""
     rng = np.random.default_rng(seed)
+    handover = int(rng.integers(0, learner_steps + 1)) if learner is not None else 0
     space = expert.env.single_action_space
     low, high = (np.asarray(b, np.float32).reshape(-1) for b in (space.low, space.high))
     obs, _ = env.reset(seed=seed)
@@ -245,10 +269,15 @@ def run_episode(
         obstacles_placed=int(u.obstacles_placed[0]),
     )
     while True:
+        learner_drives = result["steps"] < handover
+        if learner_drives or (learner is not None and result["steps"] == handover):
+            expert.replan()
         action = expert.act()
         if trace is not None:
             trace.append((obs, action))
-        if action_noise:
+        if learner_drives:
+            action = learner.act(obs)[0].cpu().numpy()
+        elif action_noise:
             action = perturb(action, low, high, action_noise, rng)
         obs, _, terminated, truncated, info = env.step(action)
         result["steps"] += 1
@@ -260,6 +289,29 @@ def run_episode(
     return result
 
 
+def _rollout_policy(args: Args):
+    """The --rollout policy, refused before any work unless it acts in this recording's
+    controller and observations."""
+    from mani_dock.learning.policies import PPOPolicy
+
+    if args.record is None:
+        raise SystemExit("--rollout labels the learner's states for a recording: it needs --record")
+    if args.rollout_steps < 1:
+        raise SystemExit(f"--rollout-steps must be >= 1, got {args.rollout_steps}")
+    if not Path(args.rollout).is_file():
+        raise SystemExit(f"--rollout {args.rollout}: no such policy checkpoint")
+    learner = PPOPolicy(args.rollout)
+    made_with = (learner.discrete, learner.control_mode, learner.detection_memory)
+    made_with += (learner.lidar_pooling,)
+    this = (False, args.control_mode, args.detection_memory, args.lidar_pooling)
+    if made_with != this:
+        raise SystemExit(
+            f"--rollout {args.rollout} acts with (discrete, control_mode, detection_memory, "
+            f"lidar_pooling) = {made_with}; this recording uses {this}"
+        )
+    return learner
+
+
 def main(args: Args) -> dict:
     if args.episodes <= 0:
         raise SystemExit(f"--episodes must be positive, got {args.episodes}")
@@ -269,6 +321,9 @@ def main(args: Args) -> dict:
         raise SystemExit(f"--record {args.record}: demonstrations are written as .npz")
     if args.detection_memory and args.record is None:
         raise SystemExit("--detection-memory is an observation option: it needs --record")
+    learner = None
+    if args.rollout is not None:
+        learner = _rollout_policy(args)
     if args.record is not None:
         config = EnvConfig(
             num_envs=1,
@@ -293,13 +348,18 @@ def main(args: Args) -> dict:
     expert = DockingExpert(
         env.unwrapped, blind_search=args.blind_search, detour_left=args.detour_left
     )
+    if learner is not None:
+        learner.reset(env)  # builds its network for this env, refusing other observations
     control_mode = env.unwrapped.control_mode
     results, demos = [], []
     t0 = time.time()
     for i in range(args.episodes):
         trace = [] if args.record is not None else None
-        r = run_episode(env, expert, args.seed + i, trace, args.action_noise)
-        if trace and r["success"]:
+        r = run_episode(
+            env, expert, args.seed + i, trace, args.action_noise, learner, args.rollout_steps
+        )
+        # DAgger keeps every labelled state, the learner's crashes included
+        if trace and (r["success"] or learner is not None):
             demos += trace
         results.append(r)
         rate = sum(x["success"] for x in results) / len(results)
@@ -327,6 +387,8 @@ def main(args: Args) -> dict:
                 action_noise=args.action_noise,
                 blind_search=args.blind_search,
                 detour_left=args.detour_left,
+                rollout=None if args.rollout is None else str(args.rollout),
+                rollout_steps=args.rollout_steps if args.rollout is not None else 0,
                 detection_memory=args.detection_memory,
                 lidar_pooling=args.lidar_pooling,
                 obs_shapes=dict(

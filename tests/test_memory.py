@@ -158,3 +158,42 @@ def test_a_set_of_demo_files_is_saved_as_one_string():
 
     saved = arg_strings(Options())
     assert saved == dict(demos="a.npz b.npz", one="a.npz", steps="(1, 2)")
+
+
+def test_dagger_the_learner_drives_the_expert_labels(tmp_path):
+    """With --rollout the learner's actions move the robot while the expert's are recorded:
+    the same start and first label as a plain recording, then other states."""
+    from mani_dock.expert import Args, main
+    from mani_dock.learning.demos import load_demos
+
+    root = Path(__file__).resolve().parents[1]
+    common = dict(
+        episodes=1,
+        seed=4,
+        obstacles=1,
+        furniture=0,
+        control_mode="pd_base_vel_tilt_pos",
+        blind_search=True,
+        detour_left=True,
+        detection_memory=True,
+    )
+    main(Args(**common, record=tmp_path / "expert.npz"))
+    main(
+        Args(
+            **common,
+            record=tmp_path / "dagger.npz",
+            rollout=root / "models/bc_detour.pt",
+            rollout_steps=20,
+        )
+    )
+    plain, dagger = load_demos(tmp_path / "expert.npz"), load_demos(tmp_path / "dagger.npz")
+    assert dagger["meta"]["rollout"].endswith("bc_detour.pt")
+    assert torch.equal(plain["state"][0], dagger["state"][0])
+    assert torch.allclose(plain["actions"][0], dagger["actions"][0])
+    assert not torch.allclose(plain["state"][1:4], dagger["state"][1:4])
+    # a policy of another laser, or a rollout without a recording: refused before any work
+    with pytest.raises(SystemExit, match="lidar_pooling"):
+        main(Args(**common, record=tmp_path / "x.npz", rollout=root / "models/bc_memory.pt"))
+    with pytest.raises(SystemExit, match="needs --record"):
+        main(Args(**{**common, "detection_memory": False}, rollout=root / "models/bc_detour.pt"))
+    assert not (tmp_path / "x.npz").exists()
