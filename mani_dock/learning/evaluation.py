@@ -53,6 +53,14 @@ def summarize(rows: list[dict]) -> dict:
         mean_time_s=float(np.mean([r["time_s"] for r in wins])) if wins else None,
         mean_return=float(np.mean([r["return"] for r in rows])),
         mean_obstacles_placed=float(np.mean([r["obstacles_placed"] for r in rows])),
+        # short starts leave room for fewer obstacles: "k placed": [docked, tasks]
+        docked_by_obstacles_placed={
+            str(k): [
+                sum(bool(r["success"]) for r in rows if r["obstacles_placed"] == k),
+                sum(r["obstacles_placed"] == k for r in rows),
+            ]
+            for k in sorted({int(r["obstacles_placed"]) for r in rows})
+        },
     )
 
 
