@@ -49,6 +49,7 @@ def test_summary_and_grid():
     s = summarize(rows)
     assert s["episodes"] == 3 and s["success_rate"] == pytest.approx(2 / 3)
     assert s["collision_rate"] == pytest.approx(1 / 3) and s["mean_time_s"] == 10.0
+    assert s["median_collision_time_s"] == 10.0
     rows[1]["obstacles_placed"] = 2
     assert summarize(rows)["docked_by_obstacles_placed"] == {"0": [2, 2], "2": [0, 1]}
     rate, count = success_grid(rows)

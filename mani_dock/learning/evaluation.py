@@ -46,6 +46,7 @@ def summarize(rows: list[dict]) -> dict:
     if not rows:
         raise ValueError("no episodes to summarize")
     wins = [r for r in rows if r["success"]]
+    crash_times = [r["time_s"] for r in rows if r["collision"]]
     return dict(
         episodes=len(rows),
         success_rate=len(wins) / len(rows),
@@ -53,6 +54,8 @@ def summarize(rows: list[dict]) -> dict:
         mean_time_s=float(np.mean([r["time_s"] for r in wins])) if wins else None,
         mean_return=float(np.mean([r["return"] for r in rows])),
         mean_obstacles_placed=float(np.mean([r["obstacles_placed"] for r in rows])),
+        # when the crashes come: at the start (an obstacle close ahead) or late (at the station)
+        median_collision_time_s=float(np.median(crash_times)) if crash_times else None,
         # short starts leave room for fewer obstacles: "k placed": [docked, tasks]
         docked_by_obstacles_placed={
             str(k): [
