@@ -19,8 +19,9 @@ lint: setup
 # The main job: noisy-expert demonstrations (DART), where the expert searches for an out-of-view
 # station and passes obstacles on their left as a mapless policy can, 300 obstacle-free and 600
 # with 2 obstacles (~40 min), behaviour cloning into the paper's network with the detection
-# memory in its state (~11 min), a DAgger round (~32 min), then PPO on the shaped reward started from that policy with the BC loss kept (~1 h 10 min on
-# 2 cores), and the paper's evaluation of both on 100 tasks. Rerun after a kill: each finished
+# memory in its state (~11 min), a DAgger round and BC again (~32 min), then PPO on the shaped
+# reward started from that policy with the BC loss kept (~1 h 10 min on 2 cores), and the
+# paper's evaluation of the clones and the PPO policy on 100 tasks. Rerun after a kill: each finished
 # step is kept, BC and PPO resume.
 DEMOS := data/demos/dart_memory.npz
 DEMOS_OBSTACLES := data/demos/dart_memory_obstacles2.npz data/demos/dart_memory_obstacles2_b.npz \

@@ -301,8 +301,12 @@ def _rollout_policy(args: Args):
     if not Path(args.rollout).is_file():
         raise SystemExit(f"--rollout {args.rollout}: no such policy checkpoint")
     learner = PPOPolicy(args.rollout)
-    made_with = (learner.discrete, learner.control_mode, learner.detection_memory)
-    made_with += (learner.lidar_pooling,)
+    made_with = (
+        learner.discrete,
+        learner.control_mode,
+        learner.detection_memory,
+        learner.lidar_pooling,
+    )
     this = (False, args.control_mode, args.detection_memory, args.lidar_pooling)
     if made_with != this:
         raise SystemExit(

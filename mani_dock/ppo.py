@@ -230,12 +230,13 @@ def main(args: Args) -> dict:
             f"{demos['meta'].get('detection_memory', False)}; this run has --detection-memory "
             f"{args.detection_memory}"
         )
-    demo_pooling = demos and demos["meta"].get("lidar_pooling", LEGACY_LIDAR_POOLING)
-    if demos is not None and demo_pooling != args.lidar_pooling:
-        raise SystemExit(
-            f"--bc-demos were recorded with lidar_pooling={demo_pooling}; this run has "
-            f"--lidar-pooling {args.lidar_pooling}"
-        )
+    if demos is not None:
+        demo_pooling = demos["meta"].get("lidar_pooling", LEGACY_LIDAR_POOLING)
+        if demo_pooling != args.lidar_pooling:
+            raise SystemExit(
+                f"--bc-demos were recorded with lidar_pooling={demo_pooling}; this run has "
+                f"--lidar-pooling {args.lidar_pooling}"
+            )
 
     config = EnvConfig(
         num_envs=args.num_envs,

@@ -213,8 +213,9 @@ class MobileDockEnv(BaseEnv):
             # one CPU env: a new room every episode (cheap with primitives); GPU: keep the batch
             reconfiguration_freq = 1 if num_envs == 1 else 0
         # numpy; torch copies made once per device in _read_lidar
-        self._beam_lookup = beam_pixel_lookup(self.lidar)
-        self._beam_sectors = beam_sector_pixels(self.lidar)
+        camera, pixel, weight = beam_pixel_lookup(self.lidar)
+        self._beam_lookup = (camera, pixel, weight.astype(np.float32))  # ranges stay float32
+        self._beam_sectors = (beam_sector_pixels(self.lidar),)
         self._beam_lookup_torch: dict[str, tuple[torch.Tensor, ...]] = {}  # by pooling, device
         self._pending_lidar: torch.Tensor | None = None
         super().__init__(
@@ -480,25 +481,16 @@ class MobileDockEnv(BaseEnv):
         # each strip: (N, 1, W, 3) int16 millimetres in the camera's OpenGL frame
         pixel_ranges = torch.stack([strip_ranges(s[:, 0]) for s in strips], 1)
         key = f"{self.lidar.pooling}:{pixel_ranges.device}"
-        if self.lidar.pooling == "min":
-            if key not in self._beam_lookup_torch:
-                sectors = torch.as_tensor(self._beam_sectors, device=pixel_ranges.device)
-                self._beam_lookup_torch[key] = (sectors,)
-            (sectors,) = self._beam_lookup_torch[key]
-            return pool_beams(pixel_ranges, sectors, self.lidar.min_range, self.lidar.max_range).to(
-                self.device
-            )
         if key not in self._beam_lookup_torch:
-            camera, pixel, weight = self._beam_lookup
-            self._beam_lookup_torch[key] = (
-                torch.as_tensor(camera, device=pixel_ranges.device),
-                torch.as_tensor(pixel, device=pixel_ranges.device),
-                torch.as_tensor(weight, device=pixel_ranges.device).float(),
+            tables = self._beam_sectors if self.lidar.pooling == "min" else self._beam_lookup
+            self._beam_lookup_torch[key] = tuple(
+                torch.as_tensor(t, device=pixel_ranges.device) for t in tables
             )
-        camera, pixel, weight = self._beam_lookup_torch[key]
-        return resample_beams(
-            pixel_ranges, camera, pixel, weight, self.lidar.min_range, self.lidar.max_range
-        ).to(self.device)
+        tables = self._beam_lookup_torch[key]
+        pool = pool_beams if self.lidar.pooling == "min" else resample_beams
+        return pool(pixel_ranges, *tables, self.lidar.min_range, self.lidar.max_range).to(
+            self.device
+        )
 
     def _sense(self, head_textures: dict[str, bool] | None, apply_texture_transforms: bool = True):
         """Render once and read what this step needs: the head camera's requested textures (or

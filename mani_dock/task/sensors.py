@@ -166,6 +166,12 @@ def beam_pixel_lookup(spec: LidarSpec) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return camera, pixel, weight
 
 
+def _no_return_as_max(pixel_ranges: torch.Tensor, min_range: float, max_range: float):
+    """Pixels that hit nothing (0) or lie outside the laser's range read `max_range`."""
+    valid = (pixel_ranges >= min_range) & (pixel_ranges <= max_range)
+    return torch.where(valid, pixel_ranges, torch.full_like(pixel_ranges, max_range))
+
+
 def beam_sector_pixels(spec: LidarSpec) -> np.ndarray:
     """(beams, K) flat pixel indices (camera * W + u) of the pixels whose rays fall in each
     beam's sector (within half a beam spacing of its ray), padded by repeating one of them.
@@ -192,8 +198,7 @@ def pool_beams(
 ) -> torch.Tensor:
     """(N, cameras, W) per-pixel distances -> (N, beams): the nearest return in each beam's
     sector (`sectors` from `beam_sector_pixels`). No return or beyond range reads `max_range`."""
-    valid = (pixel_ranges >= min_range) & (pixel_ranges <= max_range)
-    pixel_ranges = torch.where(valid, pixel_ranges, torch.full_like(pixel_ranges, max_range))
+    pixel_ranges = _no_return_as_max(pixel_ranges, min_range, max_range)
     return pixel_ranges.flatten(1)[:, sectors].amin(-1).clamp(min_range, max_range)
 
 
@@ -218,8 +223,7 @@ def resample_beams(
     differ by more than `edge_jump` m), where it takes the nearer pixel. No return or beyond
     range reads `max_range`.
     """
-    valid = (pixel_ranges >= min_range) & (pixel_ranges <= max_range)
-    pixel_ranges = torch.where(valid, pixel_ranges, torch.full_like(pixel_ranges, max_range))
+    pixel_ranges = _no_return_as_max(pixel_ranges, min_range, max_range)
     left = pixel_ranges[:, camera, pixel]
     right = pixel_ranges[:, camera, pixel + 1]
     lerp = left + (right - left) * weight
