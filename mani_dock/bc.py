@@ -30,7 +30,7 @@ from torch.utils.tensorboard import SummaryWriter
 from mani_dock.learning.agent import DockingAgent
 from mani_dock.learning.demos import load_demos
 from mani_dock.learning.envs import LEGACY_LIDAR_POOLING, EnvConfig, _dock_env
-from mani_dock.learning.policies import policy_payload
+from mani_dock.learning.policies import network_options, policy_payload
 from mani_dock.runs import (
     arg_strings,
     check_run_folder,
@@ -54,6 +54,10 @@ class Args:
     weight_decay: float = 1e-4
     val_fraction: float = 0.1
     """the last steps of the file (its last episodes) held out to measure the fit"""
+    near_range_m: float = 0.0
+    """> 0: give the network the laser's proximity within this range (DockingAgent)"""
+    near_weight: float = 0.0
+    """draw steps with a laser return within --near-range-m (1 + this) times as often"""
     runs_dir: Path = Path("runs")
     resume: bool = False
     device: str = "auto"
@@ -70,6 +74,15 @@ def split(steps: int, val_fraction: float) -> tuple[slice, slice]:
             f"{steps} steps leave nothing to train on with val_fraction {val_fraction}"
         )
     return slice(0, steps - n_val), slice(steps - n_val, steps)
+
+
+def step_weights(state: torch.Tensor, laser: tuple[int, int] | None, args: Args):
+    """How often each training step is drawn: (1 + near_weight) where the laser has a return
+    within near_range_m (an obstacle to get round), else 1; None for uniform epochs."""
+    if args.near_weight == 0:
+        return None
+    near = state[:, laser[0] : laser[1]].min(1).values < args.near_range_m
+    return 1.0 + args.near_weight * near.float()
 
 
 @torch.no_grad()
@@ -90,6 +103,10 @@ def main(args: Args) -> dict:
         raise SystemExit("--epochs, --batch-size and --learning-rate must be positive")
     if not 0 <= args.val_fraction < 1:
         raise SystemExit(f"--val-fraction must be in [0, 1), got {args.val_fraction}")
+    if args.near_range_m < 0 or args.near_weight < 0:
+        raise SystemExit("--near-range-m and --near-weight must be >= 0")
+    if args.near_weight > 0 and args.near_range_m == 0:
+        raise SystemExit("--near-weight needs --near-range-m > 0 (what counts as near)")
     run = args.runs_dir / args.exp_name
     ckpt_path = run / "ckpt.pt"
     check_run_folder(ckpt_path, args.resume, "a new --exp-name")
@@ -121,7 +138,9 @@ def main(args: Args) -> dict:
         raise SystemExit(
             f"--demos observations {demos['meta']['obs_shapes']} != the env's {shapes}"
         )
-    agent = DockingAgent(tuple(shapes["rgb"][:2]), shapes["state"][0], action_space).to(device)
+    network = network_options(args.near_range_m)
+    image_hw = tuple(shapes["rgb"][:2])
+    agent = DockingAgent(image_hw, shapes["state"][0], action_space, **network).to(device)
     agent.state_norm.update(demos["state"][train_rows])
     optimizer = torch.optim.AdamW(
         agent.parameters(), lr=args.learning_rate, weight_decay=args.weight_decay
@@ -149,11 +168,16 @@ def main(args: Args) -> dict:
     # the std is fitted on the held-out steps (the training ones when none are held out)
     fit_rows = val_rows if val_rows.stop > val_rows.start else train_rows
     n_train = train_rows.stop
+    weights = step_weights(demos["state"][train_rows], network["laser"], args)
     val_loss = float("nan")
     t0 = time.perf_counter()
     for epoch in range(start_epoch, args.epochs):
         agent.train()
-        order = torch.randperm(n_train, device=device)
+        order = (
+            torch.randperm(n_train, device=device)
+            if weights is None
+            else torch.multinomial(weights, n_train, replacement=True)
+        )
         total = 0.0
         for start in range(0, n_train, args.batch_size):
             idx = order[start : start + args.batch_size]

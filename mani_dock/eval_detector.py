@@ -5,7 +5,8 @@ lighting, CPU speed, and (optionally) an ONNX export checked against onnxruntime
         --split train --onnx-check
 
 Last line: JSON with map50, map, images, ms_per_image (CPU, one thread, batch 1, the dataset's
-resolution) and, with --onnx-check, onnx_max_abs_diff.
+resolution) and, with --onnx-check, onnx_max_abs_diff and onnx_ms_per_image (onnxruntime, one
+thread, the same images).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from mani_dock.perception.coco import load_coco, write_json_atomic
 from mani_dock.perception.data import PatternDataset
 from mani_dock.perception.metrics import coco_map, predict
 from mani_dock.perception.model import load_checkpoint
-from mani_dock.perception.onnx_export import export_onnx, onnx_max_abs_diff
+from mani_dock.perception.onnx_export import export_onnx, onnx_max_abs_diff, onnx_ms_per_image
 
 
 @dataclass
@@ -83,6 +84,7 @@ def main(args: Args) -> dict:
         result["onnx"] = str(path)
         if args.onnx_check:
             result["onnx_max_abs_diff"] = onnx_max_abs_diff(model, path, images[:10])
+            result["onnx_ms_per_image"] = onnx_ms_per_image(path, images)
     print(json.dumps(result))
     if args.results:
         write_json_atomic(args.results, result)

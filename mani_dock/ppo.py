@@ -43,7 +43,7 @@ from mani_dock.learning.envs import (
     EnvConfig,
     resolve_control_mode,
 )
-from mani_dock.learning.policies import load_policy_file, policy_payload
+from mani_dock.learning.policies import load_policy_file, network_options, policy_payload
 from mani_dock.runs import (
     arg_strings,
     check_run_folder,
@@ -72,6 +72,9 @@ class Args:
     "just lost" the station; demonstrations and --init-from policies must match)"""
     lidar_pooling: Literal["min", "interpolate"] = "min"
     """how laser beams read the scan (MobileDock-v1's lidar_pooling; demonstrations and
+    --init-from policies must match)"""
+    near_range_m: float = 0.0
+    """> 0: the network also reads the laser's proximity within this range (DockingAgent;
     --init-from policies must match)"""
     control_mode: str = "auto"
     """auto: pd_base_vel_tilt_pos (a tilt target: exploration noise does not pile up into a head
@@ -135,6 +138,7 @@ RUN_DEFINING_ARGS = (
     "control_mode",
     "detection_memory",
     "lidar_pooling",
+    "near_range_m",
     "num_envs",
     "num_steps",
     "obstacles",
@@ -186,6 +190,8 @@ def main(args: Args) -> dict:
         raise SystemExit(f"--bc-steps must be >= 0, got {args.bc_steps}")
     if args.bc_coef < 0:
         raise SystemExit(f"--bc-coef must be >= 0, got {args.bc_coef}")
+    if args.near_range_m < 0:
+        raise SystemExit(f"--near-range-m must be >= 0, got {args.near_range_m}")
     run = args.runs_dir / args.exp_name
     ckpt_path = run / "ckpt.pt"
     check_run_folder(ckpt_path, args.resume, "a new --exp-name")
@@ -204,7 +210,7 @@ def main(args: Args) -> dict:
     init = None
     if args.init_from is not None:
         init = load_policy_file(args.init_from, device)
-        keys = ("discrete", "control_mode", "detection_memory", "lidar_pooling")
+        keys = ("discrete", "control_mode", "detection_memory", "lidar_pooling", "near_range_m")
         made_with = {
             k: init["args"].get(k, LEGACY_DEFAULTS.get(k, str(getattr(Args(), k)))) for k in keys
         }
@@ -213,6 +219,7 @@ def main(args: Args) -> dict:
             control_mode=control_mode,
             detection_memory=str(args.detection_memory),
             lidar_pooling=args.lidar_pooling,
+            near_range_m=str(args.near_range_m),
         )
         if made_with != this_run:
             raise SystemExit(
@@ -262,7 +269,12 @@ def main(args: Args) -> dict:
     eval_envs = DockVectorEnv(eval_config, device) if args.eval_every else None
     obs_space = envs.single_observation_space
     image_hw = tuple(obs_space["rgb"].shape[:2])
-    agent = DockingAgent(image_hw, obs_space["state"].shape[0], envs.single_action_space).to(device)
+    agent = DockingAgent(
+        image_hw,
+        obs_space["state"].shape[0],
+        envs.single_action_space,
+        **network_options(args.near_range_m),
+    ).to(device)
     shapes = dict(rgb=list(obs_space["rgb"].shape), state=list(obs_space["state"].shape))
     if demos is not None:
         if demos["meta"]["obs_shapes"] != shapes:

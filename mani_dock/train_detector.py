@@ -28,7 +28,7 @@ from tqdm import tqdm
 from mani_dock.perception.coco import write_json_atomic
 from mani_dock.perception.data import PatternDataset, collate, eval_transforms, train_transforms
 from mani_dock.perception.metrics import coco_map, predict
-from mani_dock.perception.model import ARCHS, build_model, save_checkpoint
+from mani_dock.perception.model import ARCHS, SSD_INPUT_HW, build_model, save_checkpoint
 from mani_dock.runs import arg_strings, check_run_folder, pick_device, save_atomic, seed_everything
 
 
@@ -53,6 +53,9 @@ class Args:
     warmup_iters: int = 300
     min_size: int = 320
     """Faster R-CNN resizes the image's short side to this (our 96 px frames are upscaled)"""
+    input_hw: tuple[int, int] = SSD_INPUT_HW
+    """SSDlite's input size (height width): torchvision's 320 320 upscales our 96 x 128 frames,
+    96 128 runs them at their own size, about 3x faster"""
     backbone_weights: str = "imagenet"
     """'imagenet' (torchvision's weights, from the cache or a download), 'none', or a file"""
     val_split: str = "val"
@@ -76,6 +79,8 @@ class Args:
 def model_kwargs(args: Args) -> dict:
     if args.arch.startswith("fasterrcnn"):
         return dict(min_size=args.min_size, max_size=2 * args.min_size)
+    if tuple(args.input_hw) != SSD_INPUT_HW:
+        return dict(input_hw=list(args.input_hw))
     return {}
 
 
@@ -148,6 +153,10 @@ def main(args: Args) -> dict:
         raise SystemExit("--epochs, --batch-size and --lr must be positive")
     if args.arch not in ARCHS:
         raise SystemExit(f"--arch {args.arch} is not one of {sorted(ARCHS)}")
+    if len(args.input_hw) != 2 or min(args.input_hw) < 32:
+        raise SystemExit(f"--input-hw takes a height and a width of >= 32 px, got {args.input_hw}")
+    if tuple(args.input_hw) != SSD_INPUT_HW and not args.arch.startswith("ssdlite"):
+        raise SystemExit(f"--input-hw is SSDlite's; {args.arch} takes --min-size")
     train_set = PatternDataset(args.data, "train", train_transforms())
     val_set = PatternDataset(args.data, args.val_split, eval_transforms())
     last = args.out / "last.pt"
@@ -161,11 +170,12 @@ def main(args: Args) -> dict:
     if args.resume:
         state = torch.load(last, map_location="cpu", weights_only=True)
         saved = state["args"]
-        for key in ("arch", "min_size", "batch_size", "epochs", "seed", "data"):
-            if str(saved[key]) != str(getattr(args, key)):
-                raise SystemExit(
-                    f"--resume: {key} was {saved[key]!r} in this run, now {getattr(args, key)!r}"
-                )
+        now = arg_strings(args)
+        for key in ("arch", "min_size", "input_hw", "batch_size", "epochs", "seed", "data"):
+            # runs from before --input-hw had SSDlite's own size
+            was = saved.get(key, str(SSD_INPUT_HW))
+            if was != now[key]:
+                raise SystemExit(f"--resume: {key} was {was!r} in this run, now {now[key]!r}")
         weights, weights_path = None, None  # the checkpoint has every weight
         print(f"resuming {args.out} at epoch {state['epoch']}", flush=True)
     else:

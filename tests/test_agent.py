@@ -2,9 +2,11 @@
 
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch
+from torch import nn
 
-from mani_dock.learning.agent import DockingAgent, RunningNorm
+from mani_dock.learning.agent import DockingAgent, RunningNorm, proximity
 
 
 def test_running_norm_equals_the_statistics_of_all_batches():
@@ -39,3 +41,37 @@ def test_behaviour_cloning_loss_pulls_the_policy_to_the_demos():
     assert loss.item() < 0.1 * first
     mean = agent.act(obs, deterministic=True)[0]
     assert torch.allclose(mean, target, atol=0.1)
+
+
+def test_proximity_is_zero_beyond_the_near_range_and_one_at_the_scanner():
+    ranges = torch.tensor([[0.0, 0.75, 1.5, 8.0]])
+    assert torch.allclose(proximity(ranges, 1.5), torch.tensor([[1.0, 0.5, 0.0, 0.0]]))
+
+
+def test_the_proximity_branch_reads_the_laser_columns_of_the_flat_state():
+    from mani_dock.learning.envs import EnvConfig, _dock_env, laser_columns
+
+    env = _dock_env(EnvConfig(num_envs=1, detection_memory=True))
+    try:
+        obs, _ = env.reset(seed=5)
+        start, stop = laser_columns()
+        ranges = env.unwrapped.lidar_ranges()  # the same scene, only the laser rendered
+        assert torch.allclose(obs["state"][:, start:stop], ranges, atol=1e-4)
+        assert obs["state"].shape[1] == stop + 12  # then detection and its memory
+    finally:
+        env.close()
+
+    torch.manual_seed(0)
+    space = gym.spaces.Box(-np.ones(2, np.float32), np.ones(2, np.float32))
+    with pytest.raises(ValueError, match="laser"):
+        DockingAgent((48, 64), stop + 12, space, near_range_m=1.5)
+    agent = DockingAgent((48, 64), stop + 12, space, near_range_m=1.5, laser=(start, stop))
+    nn.init.normal_(agent.actor.weight)  # a fresh actor is all but constant
+    obs = {"rgb": torch.zeros(2, 48, 64, 3, dtype=torch.uint8), "state": torch.zeros(2, stop + 12)}
+    obs["state"][:, start:stop] = 8.0
+    obs["state"][1, start + 45] = 0.4  # an obstacle straight ahead of the second robot
+    # the standardization is reset, so only the proximity branch tells the two apart
+    with torch.no_grad():
+        agent.state_mlp[0].weight.zero_()
+        mean = agent.act(obs, deterministic=True)[0]
+    assert not torch.allclose(mean[0], mean[1], atol=1e-3)

@@ -56,12 +56,14 @@ def test_bc_fits_the_demos_resumes_and_seeds_ppo(tmp_path, dart_demos, capsys, p
 
     assert load_demos(dart_demos)["meta"]["action_noise"] == 0.3
     args = dict(demos=dart_demos, exp_name="bc", runs_dir=tmp_path, epochs=3, batch_size=32)
+    args.update(near_range_m=1.5, near_weight=1.0)  # the laser proximity branch, all the way
     main(Args(**args, device="cpu"))
     lines = [json.loads(x) for x in capsys.readouterr().out.splitlines() if x.startswith("{")]
     losses = [x["bc_loss"] for x in lines if "epoch" in x]
     assert len(losses) == 3 and losses[-1] < losses[0]  # it learns
     policy = tmp_path / "bc" / "policy.pt"
     assert PPOPolicy(policy).control_mode == "pd_base_vel_tilt_pos"
+    assert "near_mlp.0.weight" in torch.load(policy, weights_only=True)["agent"]
     std = torch.load(policy, weights_only=True)["agent"]["log_std"].exp()
     assert bool((std >= 0.1 - 1e-6).all()) and bool((std < 0.6).all())  # its residual, not -0.5
     with pytest.raises(SystemExit, match="--resume"):
@@ -74,6 +76,9 @@ def test_bc_fits_the_demos_resumes_and_seeds_ppo(tmp_path, dart_demos, capsys, p
         ppo_main(
             ppo_args(tmp_path, **tiny, init_from=policy, control_mode="pd_base_vel_tilt_delta")
         )
+    with pytest.raises(SystemExit, match="made with"):
+        ppo_main(ppo_args(tmp_path, **tiny, init_from=policy))  # without the proximity branch
+    tiny["near_range_m"] = 1.5
     with pytest.raises(SystemExit, match="--init-from starts a new run"):
         ppo_main(ppo_args(tmp_path, **tiny, init_from=policy, resume=True))
     ppo_main(ppo_args(tmp_path, **tiny, init_from=policy, learning_rate=1e-12))
@@ -89,4 +94,16 @@ def test_bc_refuses_bad_input_before_any_work(tmp_path):
         main(Args(val_fraction=1.0, runs_dir=tmp_path))
     with pytest.raises(SystemExit, match="positive"):
         main(Args(epochs=0, runs_dir=tmp_path))
+    with pytest.raises(SystemExit, match="--near-weight needs"):
+        main(Args(near_weight=2.0, runs_dir=tmp_path))
     assert not (tmp_path / "bc").exists()
+
+
+def test_near_steps_are_drawn_more_often():
+    from mani_dock.bc import step_weights
+
+    state = torch.full((3, 100), 8.0)
+    state[1, 50] = 0.9  # a return inside 1.5 m
+    args = Args(near_range_m=1.5, near_weight=3.0)
+    assert step_weights(state, (4, 94), args).tolist() == [1.0, 4.0, 1.0]
+    assert step_weights(state, (4, 94), Args(near_range_m=1.5)) is None

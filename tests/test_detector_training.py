@@ -20,6 +20,7 @@ TINY = dict(
     max_iters_per_epoch=2,
     warmup_iters=2,
     threads=1,  # the killed subprocess and the in-process resume must sum in the same order
+    input_hw=(96, 128),  # the env frames at their own size
 )
 
 
@@ -41,6 +42,7 @@ def two_epoch_run(tiny_dataset, tmp_path_factory):
 def test_training_writes_loadable_checkpoints(two_epoch_run, capsys):
     model, info = load_checkpoint(two_epoch_run / "best.pt")
     assert info["arch"] == "ssdlite320_mobilenet_v3_large"
+    assert model.transform.fixed_size == (96, 128)  # rebuilt at the size it was trained at
     state = torch.load(two_epoch_run / "last.pt", weights_only=True)
     assert state["epoch"] == 2
     assert (two_epoch_run / "args.json").is_file() and any((two_epoch_run / "tb").iterdir())
@@ -67,7 +69,12 @@ def test_killed_training_resumes_exactly(tiny_dataset, two_epoch_run, tmp_path):
         str(out),
         "--epochs",
         "2",
-    ] + [f"--{k.replace('_', '-')}={v}" for k, v in TINY.items()]
+    ]
+    for key, value in TINY.items():
+        cmd += [
+            f"--{key.replace('_', '-')}",
+            *map(str, value if isinstance(value, tuple) else [value]),
+        ]
     proc = subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
     )
@@ -91,6 +98,10 @@ def test_refusals(tiny_dataset, two_epoch_run, tmp_path):
         _train(tiny_dataset, two_epoch_run, epochs=2)
     with pytest.raises(SystemExit, match="epochs"):
         _train(tiny_dataset, two_epoch_run, epochs=3, resume=True)
+    with pytest.raises(SystemExit, match="input_hw"):
+        _train(tiny_dataset, two_epoch_run, epochs=2, input_hw=(320, 320), resume=True)
+    with pytest.raises(SystemExit, match="--input-hw is SSDlite's"):
+        _train(tiny_dataset, tmp_path / "e", epochs=1, arch="fasterrcnn_mobilenet_v3_large_320_fpn")
     (tmp_path / "notcoco" / "images").mkdir(parents=True)
     (tmp_path / "notcoco" / "annotations").mkdir()
     (tmp_path / "notcoco" / "annotations" / "train.json").write_text('{"hello": 1}')
@@ -98,7 +109,7 @@ def test_refusals(tiny_dataset, two_epoch_run, tmp_path):
         _train(tmp_path / "notcoco", tmp_path / "c", epochs=1)
     with pytest.raises(FileNotFoundError, match="images"):
         _train(tmp_path / "empty", tmp_path / "d", epochs=1)
-    assert not (tmp_path / "c").exists() and not (tmp_path / "d").exists()
+    assert not any((tmp_path / x).exists() for x in "cde")
 
 
 def test_eval_reports_map_speed_and_onnx(tiny_dataset, two_epoch_run, tmp_path, capsys):
@@ -113,7 +124,7 @@ def test_eval_reports_map_speed_and_onnx(tiny_dataset, two_epoch_run, tmp_path, 
             results=tmp_path / "res.json",
         )
     )
-    for key in ("map50", "map", "images", "ms_per_image", "onnx_max_abs_diff"):
+    for key in ("map50", "map", "images", "ms_per_image", "onnx_max_abs_diff", "onnx_ms_per_image"):
         assert key in result
     assert 0.0 <= result["map50"] <= 1.0 and result["images"] == 6 and result["ms_per_image"] > 0
     assert (tmp_path / "det.onnx").stat().st_size > 1e6

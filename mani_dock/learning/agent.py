@@ -1,5 +1,6 @@
 """The paper's policy network: the CNN of Mnih et al. on the head camera, a small MLP on the
-laser ranges, detection vector and proprioception, then actor and critic heads."""
+laser ranges, detection vector and proprioception, then actor and critic heads. Optionally a
+second MLP on the laser's proximity (how far inside `near_range_m` each beam's return is)."""
 
 from __future__ import annotations
 
@@ -44,6 +45,11 @@ class RunningNorm(nn.Module):
         return ((x - self.mean) / torch.sqrt(self.var + 1e-8)).clamp(-self.clip, self.clip)
 
 
+def proximity(ranges: torch.Tensor, near_range_m: float) -> torch.Tensor:
+    """0 for a return at or beyond `near_range_m`, rising linearly to 1 at the scanner."""
+    return ((near_range_m - ranges) / near_range_m).clamp(0.0, 1.0)
+
+
 class NatureCNN(nn.Module):
     """Three convolutions (8x8/4, 4x4/2, 3x3/1) and a fully connected layer."""
 
@@ -69,14 +75,35 @@ class NatureCNN(nn.Module):
 
 class DockingAgent(nn.Module):
     """Actor-critic over {"rgb", "state"} observations. Continuous actions: a diagonal Gaussian
-    in the action box (actions are clipped by the env); discrete: one categorical per branch."""
+    in the action box (actions are clipped by the env); discrete: one categorical per branch.
 
-    def __init__(self, image_hw: tuple[int, int], state_dim: int, action_space, hidden: int = 256):
+    With `near_range_m` > 0 the laser ranges (state columns `laser`) also feed a proximity MLP:
+    standardized ranges in metres barely move when one obstacle comes within a metre of a
+    mostly open scan, and a clone then drives straight into it; proximity is 0 for the open
+    scan and grows to 1 at the robot."""
+
+    def __init__(
+        self,
+        image_hw: tuple[int, int],
+        state_dim: int,
+        action_space,
+        hidden: int = 256,
+        near_range_m: float = 0.0,
+        laser: tuple[int, int] | None = None,
+    ):
         super().__init__()
+        if near_range_m < 0 or (near_range_m > 0 and laser is None):
+            raise ValueError("near_range_m must be >= 0, and > 0 needs the laser's columns")
+        self.near_range_m, self.laser = near_range_m, laser
         self.encoder = NatureCNN(*image_hw, out_features=hidden)
         self.state_norm = RunningNorm(state_dim)
         self.state_mlp = nn.Sequential(layer_init(nn.Linear(state_dim, 128)), nn.Tanh())
-        self.trunk = nn.Sequential(layer_init(nn.Linear(hidden + 128, hidden)), nn.ReLU())
+        width = hidden + 128
+        if near_range_m > 0:
+            beams = laser[1] - laser[0]
+            self.near_mlp = nn.Sequential(layer_init(nn.Linear(beams, 128)), nn.Tanh())
+            width += 128
+        self.trunk = nn.Sequential(layer_init(nn.Linear(width, hidden)), nn.ReLU())
         self.critic = layer_init(nn.Linear(hidden, 1), std=1.0)
         self.discrete = hasattr(action_space, "nvec")
         if self.discrete:
@@ -93,8 +120,11 @@ class DockingAgent(nn.Module):
             self.log_std = nn.Parameter(torch.full((low.numel(),), -0.5))
 
     def features(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        state = self.state_mlp(self.state_norm(obs["state"]))
-        return self.trunk(torch.cat([self.encoder(obs["rgb"]), state], 1))
+        parts = [self.encoder(obs["rgb"]), self.state_mlp(self.state_norm(obs["state"]))]
+        if self.near_range_m > 0:
+            ranges = obs["state"][:, self.laser[0] : self.laser[1]]
+            parts.append(self.near_mlp(proximity(ranges, self.near_range_m)))
+        return self.trunk(torch.cat(parts, 1))
 
     def value(self, obs) -> torch.Tensor:
         return self.critic(self.features(obs)).squeeze(-1)

@@ -43,6 +43,15 @@ class EnvConfig:
 # what policies and demonstrations saved before MobileDock-v1 had `lidar_pooling` saw
 LEGACY_LIDAR_POOLING = "interpolate"
 
+# MobileDock-v1's agent observations (head tilt, its velocity, base v and omega) flatten to
+# these first columns of the state; the laser ranges come next (tests/test_learning_envs.py)
+PROPRIOCEPTION_COLUMNS = 4
+
+
+def laser_columns(beams: int = 90) -> tuple[int, int]:
+    """[start, stop) of the laser ranges in the flattened state of the learning envs."""
+    return PROPRIOCEPTION_COLUMNS, PROPRIOCEPTION_COLUMNS + beams
+
 
 def resolve_control_mode(control_mode: str, discrete: bool) -> str:
     """PPO's controller: "auto" is a tilt target for continuous actions, tilt steps for the

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from mani_dock.learning.agent import DockingAgent
-from mani_dock.learning.envs import LEGACY_LIDAR_POOLING, resolve_control_mode
+from mani_dock.learning.envs import LEGACY_LIDAR_POOLING, laser_columns, resolve_control_mode
 from mani_dock.task.robot import Giraff
 
 POLICY_FORMAT = "mani_dock.policy/1"
@@ -23,6 +23,16 @@ POLICY_FORMAT = "mani_dock.policy/1"
 def policy_payload(agent: DockingAgent, args: dict, obs_shapes: dict) -> dict:
     """What a policy file holds: the weights, the run's options and the observation shapes."""
     return dict(format=POLICY_FORMAT, agent=agent.state_dict(), args=args, obs_shapes=obs_shapes)
+
+
+def network_options(near_range_m: float) -> dict:
+    """`DockingAgent`'s options for a laser proximity branch of `near_range_m` (0: none)."""
+    return dict(near_range_m=near_range_m, laser=laser_columns() if near_range_m > 0 else None)
+
+
+def saved_near_range(args: dict) -> float:
+    """The proximity range a saved run used (files from before the option had none)."""
+    return float(args.get("near_range_m", 0.0))
 
 
 def load_policy_file(path: Path, device: torch.device | str = "cpu") -> dict:
@@ -70,7 +80,10 @@ class PPOPolicy:
                 f"this env gives {shapes}"
             )
         self.agent = DockingAgent(
-            tuple(space["rgb"].shape[:2]), space["state"].shape[0], actions
+            tuple(space["rgb"].shape[:2]),
+            space["state"].shape[0],
+            actions,
+            **network_options(saved_near_range(self.args)),
         ).to(self.device)
         self.agent.load_state_dict(self.state["agent"])
         self.agent.eval()

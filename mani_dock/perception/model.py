@@ -18,6 +18,7 @@ from torchvision.models.detection import (
 from mani_dock.perception.detection import CameraFrame, Detections
 
 CHECKPOINT_FORMAT = "mani_dock.detector/1"
+SSD_INPUT_HW = (320, 320)  # what ssdlite320_mobilenet_v3_large resizes every image to
 CLASS_NAMES = ["charging_pattern"]  # label 1; torchvision keeps 0 for the background
 ARCHS = {
     "fasterrcnn_mobilenet_v3_large_fpn": fasterrcnn_mobilenet_v3_large_fpn,
@@ -27,15 +28,26 @@ ARCHS = {
 
 
 def build_model(arch: str, model_kwargs: dict[str, Any] | None = None, weights_backbone=None):
-    """A torchvision detector for one class (plus background), by its builder's name."""
+    """A torchvision detector for one class (plus background), by its builder's name.
+    `model_kwargs` go to the builder, except `input_hw`: SSDlite's input size (its builder
+    fixes 320 x 320; the anchors follow the feature maps of whatever size comes in)."""
     if arch not in ARCHS:
         raise ValueError(f"arch={arch!r} is not one of {sorted(ARCHS)}")
-    return ARCHS[arch](
+    kwargs = dict(model_kwargs or {})
+    input_hw = kwargs.pop("input_hw", None)
+    if input_hw is not None and not arch.startswith("ssdlite"):
+        raise ValueError(f"input_hw is SSDlite's; {arch} takes min_size and max_size")
+    if input_hw is not None and (len(input_hw) != 2 or min(input_hw) < 32):
+        raise ValueError(f"input_hw must be (height, width), each >= 32 pixels, got {input_hw}")
+    model = ARCHS[arch](
         weights=None,
         weights_backbone=weights_backbone,
         num_classes=len(CLASS_NAMES) + 1,
-        **(model_kwargs or {}),
+        **kwargs,
     )
+    if input_hw is not None:
+        model.transform.fixed_size = tuple(int(x) for x in input_hw)
+    return model
 
 
 def save_checkpoint(path: Path, model: torch.nn.Module, arch: str, model_kwargs: dict, extra=None):

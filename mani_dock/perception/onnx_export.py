@@ -29,6 +29,23 @@ def export_onnx(model: torch.nn.Module, path: Path, height: int, width: int) -> 
     return path
 
 
+def onnx_ms_per_image(path: Path, images: list[torch.Tensor]) -> float:
+    """onnxruntime's time per image on one CPU thread, batch 1 (after one warm-up run)."""
+    import time
+
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = options.inter_op_num_threads = 1
+    session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    arrays = [image.numpy() for image in images]
+    session.run(None, {"image": arrays[0]})
+    t0 = time.perf_counter()
+    for array in arrays:
+        session.run(None, {"image": array})
+    return round(1000 * (time.perf_counter() - t0) / len(arrays), 2)
+
+
 def onnx_max_abs_diff(
     model: torch.nn.Module, path: Path, images: list[torch.Tensor], top: int = 10
 ) -> float:
