@@ -169,3 +169,26 @@ def test_model_backend_runs_a_checkpoint_in_the_env(tmp_path):
     (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="not a readable"):
         load_checkpoint(tmp_path / "bad.pt")
+
+
+def test_onnxruntime_and_torch_find_the_same_boxes_in_env_frames():
+    from mani_dock.paths import SHIPPED_DETECTOR
+    from mani_dock.perception.model import ModelDetector
+
+    env = gym.make("MobileDock-v1", obs_mode="rgb", furniture=0)
+    env.reset(seed=2)
+    expert = DockingExpert(env.unwrapped)
+    expert.reset()
+    frames = []
+    for _ in range(100):
+        obs, *_ = env.step(expert.act())
+        frames.append(obs["sensor_data"]["head_camera"]["rgb"])
+    env.close()
+    frame = CameraFrame(rgb=torch.cat(frames[::2]))  # search, approach and docking
+    by_torch = ModelDetector(SHIPPED_DETECTOR, runtime="torch")(frame)
+    by_onnx = ModelDetector(SHIPPED_DETECTOR, runtime="onnxruntime")(frame)
+    assert by_torch.found.sum() >= 10
+    assert torch.equal(by_torch.found, by_onnx.found)
+    assert torch.allclose(by_torch.boxes, by_onnx.boxes, atol=0.05)
+    with pytest.raises(ValueError, match="runtime"):
+        ModelDetector(SHIPPED_DETECTOR, runtime="tensorrt")

@@ -88,27 +88,88 @@ def load_checkpoint(path: Path, map_location="cpu") -> tuple[torch.nn.Module, di
     return model.eval(), payload
 
 
+RUNTIMES = ("auto", "torch", "onnxruntime")
+
+
 class ModelDetector:
-    """Runs a fine-tuned checkpoint on the batch; keeps the best pattern box per frame."""
+    """Runs a fine-tuned checkpoint on the batch; keeps the best pattern box per frame.
+
+    `runtime="onnxruntime"` runs the model as the paper does inside the simulator: exported to
+    ONNX (in memory, at the first frame's size) and run by onnxruntime on one CPU thread, about
+    4x faster than torch on the CPU (`eval_detector`'s `onnx_ms_per_image`) with the same boxes
+    to 1e-4. "auto": onnxruntime for frames on the CPU, torch for frames on a GPU."""
 
     needs = "rgb"
 
-    def __init__(self, checkpoint: Path, score_threshold: float = 0.5, device: str | None = None):
+    def __init__(
+        self,
+        checkpoint: Path,
+        score_threshold: float = 0.5,
+        device: str | None = None,
+        runtime: str = "auto",
+    ):
         if not 0.0 <= score_threshold <= 1.0:
             raise ValueError(f"score_threshold must be in [0, 1], got {score_threshold}")
+        if runtime not in RUNTIMES:
+            raise ValueError(f"runtime must be one of {RUNTIMES}, got {runtime!r}")
         self.model, self.info = load_checkpoint(checkpoint)
         self.score_threshold = score_threshold
         self.device = device
+        self.runtime = runtime
+        self._session = None
 
     def seed(self, seed: int) -> None:  # deterministic
         pass
 
+    def _use_onnxruntime(self, device: torch.device) -> bool:
+        return self.runtime == "onnxruntime" or (self.runtime == "auto" and device.type == "cpu")
+
+    def _onnx_session(self, height: int, width: int):
+        if self._session is None:
+            import io
+
+            import onnxruntime as ort
+
+            from mani_dock.perception.onnx_export import export_onnx
+
+            buffer = io.BytesIO()
+            export_onnx(self.model, buffer, height, width)
+            options = ort.SessionOptions()
+            options.intra_op_num_threads = options.inter_op_num_threads = 1
+            self._session = ort.InferenceSession(
+                buffer.getvalue(), options, providers=["CPUExecutionProvider"]
+            )
+            self._session_hw = (height, width)
+        if self._session_hw != (height, width):
+            raise ValueError(
+                f"frames of {height}x{width} after {self._session_hw[0]}x{self._session_hw[1]}: "
+                "the ONNX export has one size (runtime='torch' takes any)"
+            )
+        return self._session
+
     @torch.inference_mode()
+    def _predict(self, images: torch.Tensor) -> list[dict[str, torch.Tensor]]:
+        """torchvision's output dicts for (N, 3, H, W) images in [0, 1]."""
+        if not self._use_onnxruntime(images.device):
+            self.model.to(images.device)
+            return self.model(list(images))
+        session = self._onnx_session(*images.shape[-2:])
+        outputs = []
+        for image in images.cpu().numpy():
+            boxes, scores, labels = session.run(None, {"image": image})
+            outputs.append(
+                dict(
+                    boxes=torch.from_numpy(boxes),
+                    scores=torch.from_numpy(scores),
+                    labels=torch.from_numpy(labels),
+                )
+            )
+        return outputs
+
     def __call__(self, frame: CameraFrame) -> Detections:
-        device = self.device or frame.rgb.device
-        self.model.to(device)
+        device = torch.device(self.device) if self.device else frame.rgb.device
         images = frame.rgb.to(device).permute(0, 3, 1, 2).float() / 255.0
-        outputs = self.model(list(images))
+        outputs = self._predict(images)
         det = Detections.none(len(outputs), frame.rgb.device)
         for i, out in enumerate(outputs):
             keep = (out["labels"] == 1) & (out["scores"] >= self.score_threshold)

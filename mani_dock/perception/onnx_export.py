@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 
@@ -9,23 +10,27 @@ import numpy as np
 import torch
 
 
-def export_onnx(model: torch.nn.Module, path: Path, height: int, width: int) -> Path:
-    """Export for one (3, H, W) float image in [0, 1]; outputs boxes, scores, labels."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+def export_onnx(model: torch.nn.Module, path: Path | io.BytesIO, height: int, width: int):
+    """Export for one (3, H, W) float image in [0, 1]; outputs boxes, scores, labels. A path is
+    written atomically (a temporary name, then renamed); a BytesIO is filled in memory."""
+    in_memory = isinstance(path, io.BytesIO)
+    if not in_memory:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+    target = path if in_memory else str(path.with_name(path.name + ".tmp"))
     example = torch.rand(3, height, width)
     model.eval()
     torch.onnx.export(
         model,
         ([example],),
-        str(tmp),
+        target,
         dynamo=False,
         opset_version=17,
         input_names=["image"],
         output_names=["boxes", "scores", "labels"],
     )
-    os.replace(tmp, path)
+    if not in_memory:
+        os.replace(target, path)
     return path
 
 
