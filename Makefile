@@ -30,7 +30,10 @@ RECORD := $(PY) -m mani_dock.expert --action-noise 0.3 --control-mode pd_base_ve
 	--blind-search --detour-left --detection-memory
 BC := runs/bc_memory_obstacles
 DAGGER := data/demos/dagger_obstacles2.npz data/demos/dagger_obstacles2_b.npz
-BC_DAGGER := runs/bc_dagger
+BC_DAGGER := runs/bc_dagger_near
+# the network also reads the laser's proximity within 1.5 m, and BC draws the steps with an
+# obstacle that close 4x as often (`mani_dock.bc --near-range-m --near-weight`)
+NEAR := --near-range-m 1.5
 RUN := runs/ppo_shaped_memory_free
 
 data/demos/dart_memory.npz: | setup
@@ -53,7 +56,8 @@ $(BC)/done: $(DEMOS) $(DEMOS_OBSTACLES)
 	touch $@
 
 # DAgger: the cloned policy drives the first 0-30 steps of 300 two-obstacle episodes, the expert
-# labels them and takes over (~16 min side by side); BC again on everything (~16 min)
+# labels them and takes over (~16 min side by side); BC again on everything with the laser's
+# proximity (~16 min)
 data/demos/dagger_obstacles2.npz: $(BC)/done
 	$(RECORD) --rollout $(BC)/policy.pt --episodes 150 --obstacles 2 --seed 80000 --record $@
 
@@ -61,14 +65,14 @@ data/demos/dagger_obstacles2_b.npz: $(BC)/done
 	$(RECORD) --rollout $(BC)/policy.pt --episodes 150 --obstacles 2 --seed 81000 --record $@
 
 $(BC_DAGGER)/done: $(DEMOS) $(DEMOS_OBSTACLES) $(DAGGER)
-	$(PY) -m mani_dock.bc --demos $(DEMOS) $(DEMOS_OBSTACLES) $(DAGGER) \
+	$(PY) -m mani_dock.bc --demos $(DEMOS) $(DEMOS_OBSTACLES) $(DAGGER) $(NEAR) --near-weight 3 \
 		--exp-name $(notdir $(BC_DAGGER)) --epochs 8 $(if $(wildcard $(BC_DAGGER)/ckpt.pt),--resume,)
 	$(PY) -m mani_dock.evaluate --checkpoint $(BC_DAGGER)/policy.pt --episodes 100 --seed 100000 \
 		--out results/eval/make_train_bc_dagger
 	touch $@
 
 train: setup $(BC_DAGGER)/done
-	$(PY) -m mani_dock.ppo --exp-name $(notdir $(RUN)) --detection-memory \
+	$(PY) -m mani_dock.ppo --exp-name $(notdir $(RUN)) --detection-memory $(NEAR) \
 		--bc-demos $(DEMOS) $(DEMOS_OBSTACLES) $(DAGGER) --bc-coef 0.5 --no-curriculum \
 		--learning-rate 1e-4 --total-timesteps 120000 --eval-every 30 --eval-episodes 8 \
 		$(if $(wildcard $(RUN)/ckpt.pt),--resume,--init-from $(BC_DAGGER)/policy.pt)

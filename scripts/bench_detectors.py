@@ -1,6 +1,8 @@
 """Cost of each detector arch on this machine, side by side in one run: seconds per training
 iteration (batch of real dataset images, forward + backward + step) and milliseconds per frame
-at inference on one CPU thread, batch 1. Untrained weights: the cost does not depend on them.
+at inference on one CPU thread, batch 1, in torch and in onnxruntime (the env's detector="model"
+on CPU frames). SSDlite twice: at torchvision's 320 x 320 input and at the frames' own 96 x 128
+(`train_detector --input-hw 96 128`). Untrained weights: the cost does not depend on them.
 
     .venv/bin/python scripts/bench_detectors.py --data data/patterns [--batch-size 8]
 
@@ -10,6 +12,7 @@ Last line: JSON.
 from __future__ import annotations
 
 import json
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,11 +22,22 @@ import tyro
 
 from mani_dock.perception.data import PatternDataset, collate, train_transforms
 from mani_dock.perception.model import build_model
+from mani_dock.perception.onnx_export import export_onnx, onnx_ms_per_image
 
-CONFIGS = {
-    "ssdlite320_mobilenet_v3_large": {},
-    "fasterrcnn_mobilenet_v3_large_320_fpn": dict(min_size=320, max_size=640),
-    "fasterrcnn_mobilenet_v3_large_fpn": dict(min_size=320, max_size=640),
+CONFIGS = {  # label: (arch, model kwargs)
+    "ssdlite320_mobilenet_v3_large": ("ssdlite320_mobilenet_v3_large", {}),
+    "ssdlite320_mobilenet_v3_large@96x128": (
+        "ssdlite320_mobilenet_v3_large",
+        dict(input_hw=[96, 128]),
+    ),
+    "fasterrcnn_mobilenet_v3_large_320_fpn": (
+        "fasterrcnn_mobilenet_v3_large_320_fpn",
+        dict(min_size=320, max_size=640),
+    ),
+    "fasterrcnn_mobilenet_v3_large_fpn": (
+        "fasterrcnn_mobilenet_v3_large_fpn",
+        dict(min_size=320, max_size=640),
+    ),
 }
 
 
@@ -41,7 +55,7 @@ def main(args: Args) -> dict:
     targets = [{"boxes": t["boxes"], "labels": t["labels"]} for t in targets]
     result = {}
     threads = torch.get_num_threads()
-    for arch, kwargs in CONFIGS.items():
+    for label, (arch, kwargs) in CONFIGS.items():
         torch.set_num_threads(threads)
         model = build_model(arch, kwargs).train()
         optimizer = torch.optim.AdamW(model.parameters(), 1e-3)
@@ -61,10 +75,16 @@ def main(args: Args) -> dict:
             for k in range(args.frames):
                 model([images[k % len(images)]])
             ms = 1000 * (time.perf_counter() - t0) / args.frames
-        result[arch] = dict(
-            train_s_per_iter=round(min(times), 2), infer_ms_per_frame_1_thread=round(ms, 1)
+        frames = [images[k % len(images)] for k in range(args.frames)]
+        with tempfile.TemporaryDirectory() as tmp:
+            path = export_onnx(model, Path(tmp) / "model.onnx", *images[0].shape[-2:])
+            onnx_ms = onnx_ms_per_image(path, frames)
+        result[label] = dict(
+            train_s_per_iter=round(min(times), 2),
+            infer_ms_per_frame_1_thread=round(ms, 1),
+            onnxruntime_ms_per_frame_1_thread=onnx_ms,
         )
-        print(arch, result[arch], flush=True)
+        print(label, result[label], flush=True)
     torch.set_num_threads(threads)
     print(
         json.dumps(
