@@ -148,8 +148,11 @@ def main(args: Args) -> dict:
     start_epoch = 0
     if args.resume:
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
-        if state["args"]["demos"] != arg_strings(args)["demos"]:
-            raise SystemExit(f"--resume: this run was trained on {state['args']['demos']}")
+        now = arg_strings(args)
+        for key in ("demos", "near_range_m", "near_weight"):
+            was = state["args"].get(key, "0.0")  # runs from before the near options had none
+            if was != now[key]:
+                raise SystemExit(f"--resume: this run was trained with {key}={was}")
         agent.load_state_dict(state["agent"])
         optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["torch_rng"])

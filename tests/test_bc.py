@@ -68,6 +68,8 @@ def test_bc_fits_the_demos_resumes_and_seeds_ppo(tmp_path, dart_demos, capsys, p
     assert bool((std >= 0.1 - 1e-6).all()) and bool((std < 0.6).all())  # its residual, not -0.5
     with pytest.raises(SystemExit, match="--resume"):
         main(Args(**args))
+    with pytest.raises(SystemExit, match="near_weight=1.0"):
+        main(Args(**{**args, "near_weight": 2.0}, resume=True))
     main(Args(**{**args, "epochs": 4}, resume=True))
     assert torch.load(tmp_path / "bc" / "ckpt.pt", weights_only=True)["epoch"] == 4
 
