@@ -149,8 +149,9 @@ def main(args: Args) -> dict:
     if args.resume:
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
         now = arg_strings(args)
+        older = {"near_range_m": "0.0", "near_weight": "0.0"}  # runs from before the options
         for key in ("demos", "near_range_m", "near_weight"):
-            was = state["args"].get(key, "0.0")  # runs from before the near options had none
+            was = state["args"].get(key, older.get(key))
             if was != now[key]:
                 raise SystemExit(f"--resume: this run was trained with {key}={was}")
         agent.load_state_dict(state["agent"])

@@ -28,7 +28,13 @@ from tqdm import tqdm
 from mani_dock.perception.coco import write_json_atomic
 from mani_dock.perception.data import PatternDataset, collate, eval_transforms, train_transforms
 from mani_dock.perception.metrics import coco_map, predict
-from mani_dock.perception.model import ARCHS, SSD_INPUT_HW, build_model, save_checkpoint
+from mani_dock.perception.model import (
+    ARCHS,
+    SSD_INPUT_HW,
+    build_model,
+    check_input_hw,
+    save_checkpoint,
+)
 from mani_dock.runs import arg_strings, check_run_folder, pick_device, save_atomic, seed_everything
 
 
@@ -153,10 +159,11 @@ def main(args: Args) -> dict:
         raise SystemExit("--epochs, --batch-size and --lr must be positive")
     if args.arch not in ARCHS:
         raise SystemExit(f"--arch {args.arch} is not one of {sorted(ARCHS)}")
-    if len(args.input_hw) != 2 or min(args.input_hw) < 32:
-        raise SystemExit(f"--input-hw takes a height and a width of >= 32 px, got {args.input_hw}")
-    if tuple(args.input_hw) != SSD_INPUT_HW and not args.arch.startswith("ssdlite"):
-        raise SystemExit(f"--input-hw is SSDlite's; {args.arch} takes --min-size")
+    if tuple(args.input_hw) != SSD_INPUT_HW:
+        try:
+            check_input_hw(args.arch, args.input_hw, name="--input-hw")
+        except ValueError as exc:
+            raise SystemExit(str(exc)) from None
     train_set = PatternDataset(args.data, "train", train_transforms())
     val_set = PatternDataset(args.data, args.val_split, eval_transforms())
     last = args.out / "last.pt"
@@ -171,9 +178,9 @@ def main(args: Args) -> dict:
         state = torch.load(last, map_location="cpu", weights_only=True)
         saved = state["args"]
         now = arg_strings(args)
+        older = {"input_hw": str(SSD_INPUT_HW)}  # runs from before --input-hw had SSDlite's own
         for key in ("arch", "min_size", "input_hw", "batch_size", "epochs", "seed", "data"):
-            # runs from before --input-hw had SSDlite's own size
-            was = saved.get(key, str(SSD_INPUT_HW))
+            was = saved.get(key, older.get(key))
             if was != now[key]:
                 raise SystemExit(f"--resume: {key} was {was!r} in this run, now {now[key]!r}")
         weights, weights_path = None, None  # the checkpoint has every weight

@@ -15,6 +15,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from mani_dock.task.sensors import LidarSpec
+
 
 @dataclass
 class EnvConfig:
@@ -44,11 +46,11 @@ class EnvConfig:
 LEGACY_LIDAR_POOLING = "interpolate"
 
 # MobileDock-v1's agent observations (head tilt, its velocity, base v and omega) flatten to
-# these first columns of the state; the laser ranges come next (tests/test_learning_envs.py)
+# these first columns of the state; the laser ranges come next (tests/test_agent.py checks it)
 PROPRIOCEPTION_COLUMNS = 4
 
 
-def laser_columns(beams: int = 90) -> tuple[int, int]:
+def laser_columns(beams: int = LidarSpec.beams) -> tuple[int, int]:
     """[start, stop) of the laser ranges in the flattened state of the learning envs."""
     return PROPRIOCEPTION_COLUMNS, PROPRIOCEPTION_COLUMNS + beams
 

@@ -27,6 +27,14 @@ ARCHS = {
 }
 
 
+def check_input_hw(arch: str, input_hw, name: str = "input_hw") -> None:
+    """SSDlite's input size must be (height, width) of >= 32 px; other archs do not take one."""
+    if not arch.startswith("ssdlite"):
+        raise ValueError(f"{name} is SSDlite's; {arch} takes min_size and max_size")
+    if len(input_hw) != 2 or min(input_hw) < 32:
+        raise ValueError(f"{name} must be a height and a width of >= 32 px, got {input_hw}")
+
+
 def build_model(arch: str, model_kwargs: dict[str, Any] | None = None, weights_backbone=None):
     """A torchvision detector for one class (plus background), by its builder's name.
     `model_kwargs` go to the builder, except `input_hw`: SSDlite's input size (its builder
@@ -35,10 +43,8 @@ def build_model(arch: str, model_kwargs: dict[str, Any] | None = None, weights_b
         raise ValueError(f"arch={arch!r} is not one of {sorted(ARCHS)}")
     kwargs = dict(model_kwargs or {})
     input_hw = kwargs.pop("input_hw", None)
-    if input_hw is not None and not arch.startswith("ssdlite"):
-        raise ValueError(f"input_hw is SSDlite's; {arch} takes min_size and max_size")
-    if input_hw is not None and (len(input_hw) != 2 or min(input_hw) < 32):
-        raise ValueError(f"input_hw must be (height, width), each >= 32 pixels, got {input_hw}")
+    if input_hw is not None:
+        check_input_hw(arch, input_hw)
     model = ARCHS[arch](
         weights=None,
         weights_backbone=weights_backbone,
@@ -128,17 +134,11 @@ class ModelDetector:
         if self._session is None:
             import io
 
-            import onnxruntime as ort
-
-            from mani_dock.perception.onnx_export import export_onnx
+            from mani_dock.perception.onnx_export import export_onnx, one_thread_session
 
             buffer = io.BytesIO()
             export_onnx(self.model, buffer, height, width)
-            options = ort.SessionOptions()
-            options.intra_op_num_threads = options.inter_op_num_threads = 1
-            self._session = ort.InferenceSession(
-                buffer.getvalue(), options, providers=["CPUExecutionProvider"]
-            )
+            self._session = one_thread_session(buffer.getvalue())
             self._session_hw = (height, width)
         if self._session_hw != (height, width):
             raise ValueError(

@@ -34,15 +34,22 @@ def export_onnx(model: torch.nn.Module, path: Path | io.BytesIO, height: int, wi
     return path
 
 
-def onnx_ms_per_image(path: Path, images: list[torch.Tensor]) -> float:
-    """onnxruntime's time per image on one CPU thread, batch 1 (after one warm-up run)."""
-    import time
-
+def one_thread_session(model: Path | bytes):
+    """An onnxruntime CPU session on one thread (as inside one env process), from a file or
+    the bytes of an in-memory export."""
     import onnxruntime as ort
 
     options = ort.SessionOptions()
     options.intra_op_num_threads = options.inter_op_num_threads = 1
-    session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    source = model if isinstance(model, bytes) else str(model)
+    return ort.InferenceSession(source, options, providers=["CPUExecutionProvider"])
+
+
+def onnx_ms_per_image(path: Path, images: list[torch.Tensor]) -> float:
+    """onnxruntime's time per image on one CPU thread, batch 1 (after one warm-up run)."""
+    import time
+
+    session = one_thread_session(path)
     arrays = [image.numpy() for image in images]
     session.run(None, {"image": arrays[0]})
     t0 = time.perf_counter()
@@ -57,9 +64,7 @@ def onnx_max_abs_diff(
     """How far onnxruntime's output is from torch's on `images`: over the `top` best boxes, the
     largest score difference (both sorted) and the largest distance from a box to its nearest
     counterpart (so boxes of equal score may come out in any order)."""
-    import onnxruntime as ort
-
-    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    session = one_thread_session(path)
     worst = 0.0
     model.eval()
     with torch.inference_mode():
