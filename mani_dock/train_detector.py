@@ -30,8 +30,10 @@ from mani_dock.perception.data import PatternDataset, collate, eval_transforms, 
 from mani_dock.perception.metrics import coco_map, predict
 from mani_dock.perception.model import (
     ARCHS,
+    CHECKPOINT_FORMAT,
     SSD_INPUT_HW,
     build_model,
+    check_anchor_scales,
     check_input_hw,
     save_checkpoint,
 )
@@ -62,6 +64,12 @@ class Args:
     input_hw: tuple[int, int] = SSD_INPUT_HW
     """SSDlite's input size (height width): torchvision's 320 320 upscales our 96 x 128 frames,
     96 128 runs them at their own size, about 3x faster"""
+    anchor_scales: tuple[float, ...] | None = None
+    """SSDlite's default-box scales, 7 rising fractions of the image (one per feature map and
+    a last upper one); None: torchvision's 0.2 .. 0.95, too large for far-away patterns"""
+    init_from: Path | None = None
+    """start from this detector checkpoint's weights (same arch; every tensor whose shape fits),
+    e.g. to fine-tune a shipped model with new anchor scales or input size"""
     backbone_weights: str = "imagenet"
     """'imagenet' (torchvision's weights, from the cache or a download), 'none', or a file"""
     val_split: str = "val"
@@ -82,12 +90,46 @@ class Args:
     """cap iterations per epoch (0: the whole training set); for smoke tests"""
 
 
+# what --resume must find unchanged
+RUN_DEFINING_ARGS = (
+    "arch",
+    "min_size",
+    "input_hw",
+    "anchor_scales",
+    "batch_size",
+    "epochs",
+    "seed",
+    "data",
+)
+
+
 def model_kwargs(args: Args) -> dict:
     if args.arch.startswith("fasterrcnn"):
         return dict(min_size=args.min_size, max_size=2 * args.min_size)
+    kwargs: dict = {}
     if tuple(args.input_hw) != SSD_INPUT_HW:
-        return dict(input_hw=list(args.input_hw))
-    return {}
+        kwargs["input_hw"] = list(args.input_hw)
+    if args.anchor_scales is not None:
+        kwargs["anchor_scales"] = list(args.anchor_scales)
+    return kwargs
+
+
+def load_init_weights(model: torch.nn.Module, path: Path, arch: str) -> None:
+    """Copy a detector checkpoint's tensors into `model`; refuse another arch, or nothing fit."""
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise SystemExit(f"--init-from {path}: not a readable detector checkpoint ({e})") from None
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise SystemExit(f"--init-from {path}: not a mani_dock detector checkpoint")
+    if payload["arch"] != arch:
+        raise SystemExit(f"--init-from {path} is a {payload['arch']}, this run a {arch}")
+    own = model.state_dict()
+    fits = {k: v for k, v in payload["state_dict"].items() if k in own and own[k].shape == v.shape}
+    if not fits:
+        raise SystemExit(f"--init-from {path}: no tensor fits this model")
+    model.load_state_dict(fits, strict=False)
+    print(f"init: {len(fits)} of {len(own)} tensors from {path}", flush=True)
 
 
 def resolve_backbone_weights(spec: str, arch: str):
@@ -164,6 +206,16 @@ def main(args: Args) -> dict:
             check_input_hw(args.arch, args.input_hw, name="--input-hw")
         except ValueError as exc:
             raise SystemExit(str(exc)) from None
+    if args.anchor_scales is not None:
+        try:
+            check_anchor_scales(args.arch, args.anchor_scales, name="--anchor-scales")
+        except ValueError as exc:
+            raise SystemExit(str(exc)) from None
+    if args.init_from is not None:
+        if args.resume:
+            raise SystemExit("--init-from starts a run; --resume continues one: pick one")
+        if not args.init_from.is_file():
+            raise SystemExit(f"--init-from {args.init_from}: no such file")
     train_set = PatternDataset(args.data, "train", train_transforms())
     val_set = PatternDataset(args.data, args.val_split, eval_transforms())
     last = args.out / "last.pt"
@@ -178,8 +230,9 @@ def main(args: Args) -> dict:
         state = torch.load(last, map_location="cpu", weights_only=True)
         saved = state["args"]
         now = arg_strings(args)
-        older = {"input_hw": str(SSD_INPUT_HW)}  # runs from before --input-hw had SSDlite's own
-        for key in ("arch", "min_size", "input_hw", "batch_size", "epochs", "seed", "data"):
+        # runs from before these options had torchvision's own
+        older = {"input_hw": str(SSD_INPUT_HW), "anchor_scales": "None"}
+        for key in RUN_DEFINING_ARGS:
             was = saved.get(key, older.get(key))
             if was != now[key]:
                 raise SystemExit(f"--resume: {key} was {was!r} in this run, now {now[key]!r}")
@@ -190,6 +243,8 @@ def main(args: Args) -> dict:
     model = build_model(args.arch, model_kwargs(args), weights_backbone=weights)
     if weights_path is not None:
         load_backbone_file(model, weights_path)
+    if args.init_from is not None:
+        load_init_weights(model, args.init_from, args.arch)
     model.to(device)
     params = [p for p in model.parameters() if p.requires_grad]
     if args.optimizer == "adamw":

@@ -134,3 +134,42 @@ def test_eval_reports_map_speed_and_onnx(tiny_dataset, two_epoch_run, tmp_path, 
     assert json.loads((tmp_path / "res.json").read_text()) == json.loads(
         capsys.readouterr().out.strip().splitlines()[-1]
     )
+
+
+def test_anchor_scales_and_init_from(tiny_dataset, two_epoch_run, tmp_path, capsys):
+    scales = (0.06, 0.2, 0.35, 0.5, 0.65, 0.8, 1.0)
+    out = tmp_path / "fine"
+    _train(
+        tiny_dataset,
+        out,
+        epochs=1,
+        anchor_scales=scales,
+        init_from=two_epoch_run / "best.pt",
+        lr=1e-12,  # so the copied weights barely move
+    )
+    assert "init: " in capsys.readouterr().out
+    model, info = load_checkpoint(out / "final.pt")
+    assert model.anchor_generator.scales == list(scales)  # rebuilt with the run's anchors
+    # the weights (not BatchNorm's running statistics, which training updates at any lr)
+    start = dict(load_checkpoint(two_epoch_run / "best.pt")[0].named_parameters())
+    fine = dict(model.named_parameters())
+    assert fine.keys() == start.keys()
+    assert all(torch.allclose(fine[k], start[k], atol=1e-6) for k in start)
+    with pytest.raises(SystemExit, match="anchor_scales"):
+        _train(tiny_dataset, out, epochs=1, resume=True)
+    with pytest.raises(SystemExit, match="7 values"):
+        _train(tiny_dataset, tmp_path / "f", epochs=1, anchor_scales=(0.1, 0.2))
+    with pytest.raises(SystemExit, match="rise"):
+        _train(tiny_dataset, tmp_path / "g", epochs=1, anchor_scales=scales[::-1])
+    with pytest.raises(SystemExit, match="is a ssdlite320"):
+        _train(
+            tiny_dataset,
+            tmp_path / "h",
+            epochs=1,
+            arch="fasterrcnn_mobilenet_v3_large_320_fpn",
+            input_hw=(320, 320),
+            init_from=two_epoch_run / "best.pt",
+        )
+    with pytest.raises(SystemExit, match="pick one"):
+        _train(tiny_dataset, out, epochs=1, resume=True, init_from=two_epoch_run / "best.pt")
+    assert not any((tmp_path / x).exists() for x in "fgh")

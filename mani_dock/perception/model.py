@@ -14,11 +14,14 @@ from torchvision.models.detection import (
     fasterrcnn_mobilenet_v3_large_fpn,
     ssdlite320_mobilenet_v3_large,
 )
+from torchvision.models.detection.anchor_utils import DefaultBoxGenerator
 
 from mani_dock.perception.detection import CameraFrame, Detections
 
 CHECKPOINT_FORMAT = "mani_dock.detector/1"
 SSD_INPUT_HW = (320, 320)  # what ssdlite320_mobilenet_v3_large resizes every image to
+SSD_LEVELS = 6  # SSDlite's feature maps, each with its own default-box scale
+SSD_ASPECT_RATIOS = [[2, 3]] * SSD_LEVELS  # torchvision's, which its head is sized for
 CLASS_NAMES = ["charging_pattern"]  # label 1; torchvision keeps 0 for the background
 ARCHS = {
     "fasterrcnn_mobilenet_v3_large_fpn": fasterrcnn_mobilenet_v3_large_fpn,
@@ -35,16 +38,32 @@ def check_input_hw(arch: str, input_hw, name: str = "input_hw") -> None:
         raise ValueError(f"{name} must be a height and a width of >= 32 px, got {input_hw}")
 
 
+def check_anchor_scales(arch: str, scales, name: str = "anchor_scales") -> None:
+    """SSDlite's default-box scales: one per feature map plus the last one's upper neighbour,
+    rising, as fractions of the image in (0, 1]."""
+    if not arch.startswith("ssdlite"):
+        raise ValueError(f"{name} is SSDlite's; {arch} has its own anchor sizes")
+    scales = list(scales)
+    if len(scales) != SSD_LEVELS + 1:
+        raise ValueError(f"{name} needs {SSD_LEVELS + 1} values, got {len(scales)}: {scales}")
+    if not all(0 < a < b <= 1 for a, b in zip(scales, scales[1:], strict=False)):
+        raise ValueError(f"{name} must rise strictly within (0, 1], got {scales}")
+
+
 def build_model(arch: str, model_kwargs: dict[str, Any] | None = None, weights_backbone=None):
     """A torchvision detector for one class (plus background), by its builder's name.
-    `model_kwargs` go to the builder, except `input_hw`: SSDlite's input size (its builder
-    fixes 320 x 320; the anchors follow the feature maps of whatever size comes in)."""
+    `model_kwargs` go to the builder, except SSDlite's `input_hw` (its builder fixes 320 x 320;
+    the anchors follow the feature maps of whatever size comes in) and `anchor_scales` (its
+    builder's run from 0.2 of the image up, larger than most of our far-away patterns)."""
     if arch not in ARCHS:
         raise ValueError(f"arch={arch!r} is not one of {sorted(ARCHS)}")
     kwargs = dict(model_kwargs or {})
     input_hw = kwargs.pop("input_hw", None)
     if input_hw is not None:
         check_input_hw(arch, input_hw)
+    anchor_scales = kwargs.pop("anchor_scales", None)
+    if anchor_scales is not None:
+        check_anchor_scales(arch, anchor_scales)
     model = ARCHS[arch](
         weights=None,
         weights_backbone=weights_backbone,
@@ -53,6 +72,11 @@ def build_model(arch: str, model_kwargs: dict[str, Any] | None = None, weights_b
     )
     if input_hw is not None:
         model.transform.fixed_size = tuple(int(x) for x in input_hw)
+    if anchor_scales is not None:
+        # same boxes per location, so the builder's head fits them unchanged
+        model.anchor_generator = DefaultBoxGenerator(
+            SSD_ASPECT_RATIOS, scales=[float(x) for x in anchor_scales]
+        )
     return model
 
 
