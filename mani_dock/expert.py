@@ -108,7 +108,8 @@ class DockingExpert:
             path = astar(grid, here, self.staging)
             if path is not None:
                 break
-        self.path = path[1:] if path else [self.staging]
+        # from within the staging point's cell the plan is that one cell: aim at the point itself
+        self.path = path[1:] if path and len(path) > 1 else [self.staging]
 
     def replan(self) -> None:
         """Plan the way to the staging point again from where the robot is now, after another
