@@ -76,12 +76,14 @@ def split(steps: int, val_fraction: float) -> tuple[slice, slice]:
     return slice(0, steps - n_val), slice(steps - n_val, steps)
 
 
-def step_weights(state: torch.Tensor, laser: tuple[int, int] | None, args: Args):
-    """How often each training step is drawn: (1 + near_weight) where the laser has a return
-    within near_range_m (an obstacle to get round), else 1; None for uniform epochs."""
+def step_weights(state: torch.Tensor, ranges: list[tuple[int, int]], args: Args):
+    """How often each training step is drawn: (1 + near_weight) where the laser (or its
+    memory: the state's `ranges` columns) has a return within near_range_m (an obstacle to get
+    round), else 1; None for uniform epochs."""
     if args.near_weight == 0:
         return None
-    near = state[:, laser[0] : laser[1]].min(1).values < args.near_range_m
+    columns = torch.cat([state[:, a:b] for a, b in ranges], 1)
+    near = columns.min(1).values < args.near_range_m
     return 1.0 + args.near_weight * near.float()
 
 
@@ -119,6 +121,7 @@ def main(args: Args) -> dict:
         raise SystemExit(str(exc)) from None
     control_mode = demos["meta"]["control_mode"]
     memory = bool(demos["meta"].get("detection_memory", False))
+    laser_memory = bool(demos["meta"].get("laser_memory", False))
     pooling = demos["meta"].get("lidar_pooling", LEGACY_LIDAR_POOLING)
     # the env tells the action box and checks the demos' observations are what it gives
     env = _dock_env(
@@ -128,6 +131,7 @@ def main(args: Args) -> dict:
             control_mode=control_mode,
             detection_memory=memory,
             lidar_pooling=pooling,
+            laser_memory=laser_memory,
         )
     )
     obs_space = env.unwrapped.single_observation_space  # FlattenRGBD updates the base env's
@@ -138,7 +142,7 @@ def main(args: Args) -> dict:
         raise SystemExit(
             f"--demos observations {demos['meta']['obs_shapes']} != the env's {shapes}"
         )
-    network = network_options(args.near_range_m)
+    network = network_options(args.near_range_m, laser_memory, shapes["state"][0])
     image_hw = tuple(shapes["rgb"][:2])
     agent = DockingAgent(image_hw, shapes["state"][0], action_space, **network).to(device)
     agent.state_norm.update(demos["state"][train_rows])
@@ -168,11 +172,12 @@ def main(args: Args) -> dict:
         "discrete": "False",
         "detection_memory": str(memory),
         "lidar_pooling": pooling,
+        "laser_memory": str(laser_memory),
     }
     # the std is fitted on the held-out steps (the training ones when none are held out)
     fit_rows = val_rows if val_rows.stop > val_rows.start else train_rows
     n_train = train_rows.stop
-    weights = step_weights(demos["state"][train_rows], network["laser"], args)
+    weights = step_weights(demos["state"][train_rows], agent.range_columns(), args)
     val_loss = float("nan")
     t0 = time.perf_counter()
     for epoch in range(start_epoch, args.epochs):

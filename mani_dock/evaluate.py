@@ -120,6 +120,7 @@ def make_env(args: Args, policy, out: Path, detector: str) -> gym.Env:
         control_mode=policy.control_mode,
         detection_memory=getattr(policy, "detection_memory", False),
         lidar_pooling=getattr(policy, "lidar_pooling", EnvConfig.lidar_pooling),
+        laser_memory=getattr(policy, "laser_memory", False),
         video_dir=str(out / "videos") if args.videos else None,
     )
     if policy.flat:

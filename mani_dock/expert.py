@@ -55,10 +55,18 @@ class DockingExpert:
     search_yaw_rate = 1.2  # rad/s, turning left on the spot while the pattern is out of view
     in_view = math.radians(25.0)  # pattern bearing that ends the search (the camera sees +-30)
 
-    def __init__(self, env: MobileDockEnv, blind_search: bool = False, detour_left: bool = False):
+    def __init__(
+        self,
+        env: MobileDockEnv,
+        blind_search: bool = False,
+        detour_left: bool = False,
+        clearance: float | None = None,
+    ):
         if env.num_envs != 1:
             raise ValueError("the expert drives one env at a time (num_envs=1)")
         self.env = env
+        if clearance is not None:
+            self.clearance = clearance
         self.blind_search = blind_search
         self.detour_left = detour_left
         self.path: list[np.ndarray] = []
@@ -219,6 +227,11 @@ class Args:
     side, which only the map tells when an obstacle sits near the straight line"""
     detection_memory: bool = False
     """record the env's detection memory in the state (for PPO/BC with --detection-memory)"""
+    laser_memory: bool = False
+    """record the env's memory of recent scans in the state (for PPO/BC with --laser-memory)"""
+    clearance: float = DockingExpert.clearance
+    """m the expert's plans keep between the base and anything: more leaves a clone room for
+    its errors"""
     rollout: Path | None = None
     """a policy checkpoint (BC or PPO) that drives the first steps of each recorded episode
     while the expert labels every state, then hands over to the expert (DAgger, Ross et al.
@@ -307,12 +320,19 @@ def _rollout_policy(args: Args):
         learner.control_mode,
         learner.detection_memory,
         learner.lidar_pooling,
+        learner.laser_memory,
     )
-    this = (False, args.control_mode, args.detection_memory, args.lidar_pooling)
+    this = (
+        False,
+        args.control_mode,
+        args.detection_memory,
+        args.lidar_pooling,
+        args.laser_memory,
+    )
     if made_with != this:
         raise SystemExit(
             f"--rollout {args.rollout} acts with (discrete, control_mode, detection_memory, "
-            f"lidar_pooling) = {made_with}; this recording uses {this}"
+            f"lidar_pooling, laser_memory) = {made_with}; this recording uses {this}"
         )
     return learner
 
@@ -326,6 +346,10 @@ def main(args: Args) -> dict:
         raise SystemExit(f"--record {args.record}: demonstrations are written as .npz")
     if args.detection_memory and args.record is None:
         raise SystemExit("--detection-memory is an observation option: it needs --record")
+    if args.laser_memory and args.record is None:
+        raise SystemExit("--laser-memory is an observation option: it needs --record")
+    if args.clearance < 0:
+        raise SystemExit(f"--clearance must be >= 0, got {args.clearance}")
     learner = None
     if args.rollout is not None:
         learner = _rollout_policy(args)
@@ -337,6 +361,7 @@ def main(args: Args) -> dict:
             control_mode=args.control_mode,
             detection_memory=args.detection_memory,
             lidar_pooling=args.lidar_pooling,
+            laser_memory=args.laser_memory,
         )
         env = _dock_env(config, furniture=args.furniture)
     else:
@@ -351,7 +376,10 @@ def main(args: Args) -> dict:
             lidar_pooling=args.lidar_pooling,
         )
     expert = DockingExpert(
-        env.unwrapped, blind_search=args.blind_search, detour_left=args.detour_left
+        env.unwrapped,
+        blind_search=args.blind_search,
+        detour_left=args.detour_left,
+        clearance=args.clearance,
     )
     if learner is not None:
         learner.reset(env)  # builds its network for this env, refusing other observations
@@ -396,6 +424,8 @@ def main(args: Args) -> dict:
                 rollout_steps=args.rollout_steps if args.rollout is not None else 0,
                 detection_memory=args.detection_memory,
                 lidar_pooling=args.lidar_pooling,
+                laser_memory=args.laser_memory,
+                clearance=args.clearance,
                 obs_shapes=dict(
                     rgb=list(demos[0][0]["rgb"].shape[1:]),
                     state=list(demos[0][0]["state"].shape[1:]),

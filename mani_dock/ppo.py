@@ -76,6 +76,9 @@ class Args:
     near_range_m: float = 0.0
     """> 0: the network also reads the laser's proximity within this range (DockingAgent;
     --init-from policies must match)"""
+    laser_memory: bool = False
+    """give the policy the env's memory of the last 3 s of scans all round the base, read by
+    the proximity branch (needs --near-range-m; demonstrations and --init-from must match)"""
     control_mode: str = "auto"
     """auto: pd_base_vel_tilt_pos (a tilt target: exploration noise does not pile up into a head
     stuck on the floor or ceiling, as with tilt steps) or, with --discrete, the paper's tilt
@@ -139,6 +142,7 @@ RUN_DEFINING_ARGS = (
     "detection_memory",
     "lidar_pooling",
     "near_range_m",
+    "laser_memory",
     "num_envs",
     "num_steps",
     "obstacles",
@@ -192,6 +196,8 @@ def main(args: Args) -> dict:
         raise SystemExit(f"--bc-coef must be >= 0, got {args.bc_coef}")
     if args.near_range_m < 0:
         raise SystemExit(f"--near-range-m must be >= 0, got {args.near_range_m}")
+    if args.laser_memory and args.near_range_m <= 0:
+        raise SystemExit("--laser-memory feeds the proximity branch: it needs --near-range-m")
     run = args.runs_dir / args.exp_name
     ckpt_path = run / "ckpt.pt"
     check_run_folder(ckpt_path, args.resume, "a new --exp-name")
@@ -210,7 +216,14 @@ def main(args: Args) -> dict:
     init = None
     if args.init_from is not None:
         init = load_policy_file(args.init_from, device)
-        keys = ("discrete", "control_mode", "detection_memory", "lidar_pooling", "near_range_m")
+        keys = (
+            "discrete",
+            "control_mode",
+            "detection_memory",
+            "lidar_pooling",
+            "near_range_m",
+            "laser_memory",
+        )
         made_with = {
             k: init["args"].get(k, LEGACY_DEFAULTS.get(k, str(getattr(Args(), k)))) for k in keys
         }
@@ -220,6 +233,7 @@ def main(args: Args) -> dict:
             detection_memory=str(args.detection_memory),
             lidar_pooling=args.lidar_pooling,
             near_range_m=str(args.near_range_m),
+            laser_memory=str(args.laser_memory),
         )
         if made_with != this_run:
             raise SystemExit(
@@ -237,6 +251,11 @@ def main(args: Args) -> dict:
             f"{demos['meta'].get('detection_memory', False)}; this run has --detection-memory "
             f"{args.detection_memory}"
         )
+    if demos is not None and demos["meta"]["laser_memory"] != args.laser_memory:
+        raise SystemExit(
+            f"--bc-demos were recorded with laser_memory={demos['meta']['laser_memory']}; this "
+            f"run has --laser-memory {args.laser_memory}"
+        )
     if demos is not None:
         demo_pooling = demos["meta"].get("lidar_pooling", LEGACY_LIDAR_POOLING)
         if demo_pooling != args.lidar_pooling:
@@ -253,6 +272,7 @@ def main(args: Args) -> dict:
         control_mode=control_mode,
         detection_memory=args.detection_memory,
         lidar_pooling=args.lidar_pooling,
+        laser_memory=args.laser_memory,
         reward_mode="normalized_dense" if args.reward == "shaped" else "sparse",
         sim_backend=args.sim_backend,
         env_kwargs={"collision_penalty": args.collision_penalty, **args.env_kwargs},
@@ -273,7 +293,7 @@ def main(args: Args) -> dict:
         image_hw,
         obs_space["state"].shape[0],
         envs.single_action_space,
-        **network_options(args.near_range_m),
+        **network_options(args.near_range_m, args.laser_memory, obs_space["state"].shape[0]),
     ).to(device)
     shapes = dict(rgb=list(obs_space["rgb"].shape), state=list(obs_space["state"].shape))
     if demos is not None:

@@ -107,5 +107,7 @@ def test_near_steps_are_drawn_more_often():
     state = torch.full((3, 100), 8.0)
     state[1, 50] = 0.9  # a return inside 1.5 m
     args = Args(near_range_m=1.5, near_weight=3.0)
-    assert step_weights(state, (4, 94), args).tolist() == [1.0, 4.0, 1.0]
-    assert step_weights(state, (4, 94), Args(near_range_m=1.5)) is None
+    assert step_weights(state, [(4, 94)], args).tolist() == [1.0, 4.0, 1.0]
+    assert step_weights(state, [(4, 94)], Args(near_range_m=1.5)) is None
+    state[2, 97] = 0.5  # one beside the base, in the laser memory's columns only
+    assert step_weights(state, [(4, 94), (94, 100)], args).tolist() == [1.0, 4.0, 4.0]

@@ -83,3 +83,12 @@ def test_place_clear_of_reports_not_found(n_blocked):
         candidates, torch.tensor([0.5]), torch.zeros(1, 1, 2), torch.tensor([[1.0]])
     )
     assert not found.item()
+
+
+def test_nearest_point_on_a_rotated_box():
+    centre, half = torch.tensor([[1.0, 1.0]] * 3), torch.tensor([[0.5, 0.25]] * 3)
+    yaw = torch.tensor([0.0, math.pi / 2, 0.0])
+    points = torch.tensor([[3.0, 1.0], [1.0, 3.0], [1.1, 0.9]])
+    near = geometry.nearest_point_on_box(points, centre, yaw, half)
+    # the long side along x; turned a quarter, along y; a point inside is its own nearest
+    assert torch.allclose(near, torch.tensor([[1.5, 1.0], [1.0, 1.5], [1.1, 0.9]]), atol=1e-6)

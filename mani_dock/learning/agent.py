@@ -80,7 +80,8 @@ class DockingAgent(nn.Module):
     With `near_range_m` > 0 the laser ranges (state columns `laser`) also feed a proximity MLP:
     standardized ranges in metres barely move when one obstacle comes within a metre of a
     mostly open scan, and a clone then drives straight into it; proximity is 0 for the open
-    scan and grows to 1 at the robot."""
+    scan and grows to 1 at the robot. With `laser_memory` columns too (the env's memory of
+    recent scans all round the base), their proximity joins the laser's in that MLP."""
 
     def __init__(
         self,
@@ -90,17 +91,20 @@ class DockingAgent(nn.Module):
         hidden: int = 256,
         near_range_m: float = 0.0,
         laser: tuple[int, int] | None = None,
+        laser_memory: tuple[int, int] | None = None,
     ):
         super().__init__()
         if near_range_m < 0 or (near_range_m > 0 and laser is None):
             raise ValueError("near_range_m must be >= 0, and > 0 needs the laser's columns")
-        self.near_range_m, self.laser = near_range_m, laser
+        if laser_memory is not None and near_range_m <= 0:
+            raise ValueError("the laser memory's columns feed the proximity MLP: near_range_m > 0")
+        self.near_range_m, self.laser, self.laser_memory = near_range_m, laser, laser_memory
         self.encoder = NatureCNN(*image_hw, out_features=hidden)
         self.state_norm = RunningNorm(state_dim)
         self.state_mlp = nn.Sequential(layer_init(nn.Linear(state_dim, 128)), nn.Tanh())
         width = hidden + 128
         if near_range_m > 0:
-            beams = laser[1] - laser[0]
+            beams = sum(stop - start for start, stop in self.range_columns())
             self.near_mlp = nn.Sequential(layer_init(nn.Linear(beams, 128)), nn.Tanh())
             width += 128
         self.trunk = nn.Sequential(layer_init(nn.Linear(width, hidden)), nn.ReLU())
@@ -122,9 +126,13 @@ class DockingAgent(nn.Module):
     def features(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         parts = [self.encoder(obs["rgb"]), self.state_mlp(self.state_norm(obs["state"]))]
         if self.near_range_m > 0:
-            ranges = obs["state"][:, self.laser[0] : self.laser[1]]
+            ranges = torch.cat([obs["state"][:, a:b] for a, b in self.range_columns()], 1)
             parts.append(self.near_mlp(proximity(ranges, self.near_range_m)))
         return self.trunk(torch.cat(parts, 1))
+
+    def range_columns(self) -> list[tuple[int, int]]:
+        """The state's columns of ranges in metres the proximity MLP reads."""
+        return [c for c in (self.laser, self.laser_memory) if c is not None]
 
     def value(self, obs) -> torch.Tensor:
         return self.critic(self.features(obs)).squeeze(-1)

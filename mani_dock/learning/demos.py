@@ -37,7 +37,7 @@ def save_demos(
 
 
 # what every file of one training set must agree on
-SHARED_META = ("control_mode", "detection_memory", "lidar_pooling", "obs_shapes")
+SHARED_META = ("control_mode", "detection_memory", "lidar_pooling", "laser_memory", "obs_shapes")
 
 
 def load_demos(paths: Path | Sequence[Path], device: torch.device | str = "cpu") -> dict:
@@ -81,6 +81,7 @@ def _load_one(path: Path, device: torch.device | str) -> dict:
         raise SystemExit(f"{path} is not a demonstrations file: {exc}") from None
     if meta.get("format") != DEMO_FORMAT or len(arrays["actions"]) == 0:
         raise SystemExit(f"{path} is not a non-empty {DEMO_FORMAT} file")
+    meta.setdefault("laser_memory", False)  # files from before the option had none
     return dict(arrays, meta=meta)
 
 

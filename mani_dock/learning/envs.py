@@ -15,6 +15,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from mani_dock.task.laser_memory import SECTORS as LASER_MEMORY_SECTORS
 from mani_dock.task.sensors import LidarSpec
 
 
@@ -35,6 +36,8 @@ class EnvConfig:
     """add the robot's memory of its last detection to the state (MobileDock-v1's option)"""
     lidar_pooling: str = "min"
     """how laser beams read the scan: "min" of their sector or "interpolate" along the ray"""
+    laser_memory: bool = False
+    """add the last seconds of scans, read all round the base (MobileDock-v1's option)"""
     env_kwargs: dict = field(default_factory=dict)
     worker_threads: int = 1
     """torch threads in each CPU env process (0: torch's default, one per core)"""
@@ -53,6 +56,12 @@ PROPRIOCEPTION_COLUMNS = 4
 def laser_columns(beams: int = LidarSpec.beams) -> tuple[int, int]:
     """[start, stop) of the laser ranges in the flattened state of the learning envs."""
     return PROPRIOCEPTION_COLUMNS, PROPRIOCEPTION_COLUMNS + beams
+
+
+def laser_memory_columns(state_dim: int, sectors: int = LASER_MEMORY_SECTORS) -> tuple[int, int]:
+    """[start, stop) of the laser memory's sectors in a flattened state of `state_dim` columns:
+    the last extra MobileDock-v1 adds in its sensor obs modes."""
+    return state_dim - sectors, state_dim
 
 
 def resolve_control_mode(control_mode: str, discrete: bool) -> str:
@@ -85,6 +94,7 @@ def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
         control_mode=config.control_mode,
         detection_memory=config.detection_memory,
         lidar_pooling=config.lidar_pooling,
+        laser_memory=config.laser_memory,
         **make_kwargs,
         **config.env_kwargs,
     )

@@ -14,7 +14,12 @@ import numpy as np
 import torch
 
 from mani_dock.learning.agent import DockingAgent
-from mani_dock.learning.envs import LEGACY_LIDAR_POOLING, laser_columns, resolve_control_mode
+from mani_dock.learning.envs import (
+    LEGACY_LIDAR_POOLING,
+    laser_columns,
+    laser_memory_columns,
+    resolve_control_mode,
+)
 from mani_dock.task.robot import Giraff
 
 POLICY_FORMAT = "mani_dock.policy/1"
@@ -25,9 +30,16 @@ def policy_payload(agent: DockingAgent, args: dict, obs_shapes: dict) -> dict:
     return dict(format=POLICY_FORMAT, agent=agent.state_dict(), args=args, obs_shapes=obs_shapes)
 
 
-def network_options(near_range_m: float) -> dict:
-    """`DockingAgent`'s options for a laser proximity branch of `near_range_m` (0: none)."""
-    return dict(near_range_m=near_range_m, laser=laser_columns() if near_range_m > 0 else None)
+def network_options(near_range_m: float, laser_memory: bool = False, state_dim: int = 0) -> dict:
+    """`DockingAgent`'s options for a laser proximity branch of `near_range_m` (0: none), which
+    with `laser_memory` also reads the memory's sectors of a `state_dim`-column state."""
+    if laser_memory and near_range_m <= 0:
+        raise SystemExit("--laser-memory feeds the proximity branch: it needs --near-range-m")
+    return dict(
+        near_range_m=near_range_m,
+        laser=laser_columns() if near_range_m > 0 else None,
+        laser_memory=laser_memory_columns(state_dim) if laser_memory else None,
+    )
 
 
 def saved_near_range(args: dict) -> float:
@@ -65,6 +77,7 @@ class PPOPolicy:
         )
         self.detection_memory = self.args.get("detection_memory") == "True"
         self.lidar_pooling = self.args.get("lidar_pooling", LEGACY_LIDAR_POOLING)
+        self.laser_memory = self.args.get("laser_memory") == "True"
         self.device = torch.device(device)
         self.agent: DockingAgent | None = None
 
@@ -83,7 +96,9 @@ class PPOPolicy:
             tuple(space["rgb"].shape[:2]),
             space["state"].shape[0],
             actions,
-            **network_options(saved_near_range(self.args)),
+            **network_options(
+                saved_near_range(self.args), self.laser_memory, space["state"].shape[0]
+            ),
         ).to(self.device)
         self.agent.load_state_dict(self.state["agent"])
         self.agent.eval()

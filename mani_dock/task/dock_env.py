@@ -23,6 +23,7 @@ from mani_dock.perception.detection import (
 )
 from mani_dock.reward import extrinsic_reward
 from mani_dock.task import geometry
+from mani_dock.task.laser_memory import LaserMemory
 from mani_dock.task.memory import DetectionMemory
 from mani_dock.task.projection import docked_view
 from mani_dock.task.robot import Giraff
@@ -114,6 +115,10 @@ class MobileDockEnv(BaseEnv):
     spacing of its ray, as a scan downsampled for a policy should: a 4 cm chair leg falls
     between 2-degree beam rays beyond ~1.2 m. ``"interpolate"`` reads along the ray only: what
     the older shipped policies saw (their checkpoints say so, and evaluation follows them).
+    With ``laser_memory=True``, ``obs["extra"]["laser_memory"]`` adds the nearest return of the
+    last 3 s of scans in each of 24 sectors all round the base (metres, 2 at most; sector 0
+    straight behind, counter-clockwise; `mani_dock.task.laser_memory`): what is beside the base,
+    where the front scanner cannot see.
     """
 
     SUPPORTED_ROBOTS = ["giraff"]
@@ -152,6 +157,7 @@ class MobileDockEnv(BaseEnv):
         detector: str | PatternDetector | None = "oracle",
         detector_kwargs: dict | None = None,
         detection_memory: bool = False,
+        laser_memory: bool = False,
         reconfiguration_freq: int | None = None,
         num_envs: int = 1,
         **kwargs,
@@ -209,6 +215,8 @@ class MobileDockEnv(BaseEnv):
             raise ValueError("detection_memory=True needs a detector (detector='none' given)")
         self.detection_memory = bool(detection_memory)
         self._memory: DetectionMemory | None = None
+        self.laser_memory = bool(laser_memory)
+        self._laser_memory: LaserMemory | None = None
         if reconfiguration_freq is None:
             # one CPU env: a new room every episode (cheap with primitives); GPU: keep the batch
             reconfiguration_freq = 1 if num_envs == 1 else 0
@@ -354,6 +362,13 @@ class MobileDockEnv(BaseEnv):
             if self._memory is None:
                 self._memory = DetectionMemory(self.num_envs, self.device)
             self._memory.reset(env_idx)
+        if self.laser_memory:
+            if self._laser_memory is None:
+                angles = torch.as_tensor(self.lidar.beam_angles(), dtype=torch.float32)
+                self._laser_memory = LaserMemory(
+                    self.num_envs, angles.to(self.device), self.lidar.max_range
+                )
+            self._laser_memory.reset(env_idx)
         with torch.device(self.device):
             b = len(env_idx)
             room_min, room_max = self.room_min[env_idx], self.room_max[env_idx]
@@ -595,6 +610,11 @@ class MobileDockEnv(BaseEnv):
             if self._memory is not None:
                 self._memory.update(extra["detection"], self.elapsed_steps)
                 extra["detection_memory"] = self._memory.features(self.elapsed_steps)
+        if self._laser_memory is not None:
+            base = self.agent.base_pose_2d
+            laser = torch.cat([self.agent.laser_link.pose.p[:, :2], base[:, 2:3]], 1)
+            self._laser_memory.update(extra["lidar"], laser, self.elapsed_steps)
+            extra["laser_memory"] = self._laser_memory.features(base)
         self._pending_lidar = self._pending_detection = None
         if self.obs_mode_struct.use_state:
             pose2d = self.agent.base_pose_2d

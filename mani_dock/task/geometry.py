@@ -107,3 +107,16 @@ def place_clear_of(
     found = ok.any(1)
     first = ok.float().argmax(1)
     return candidates[torch.arange(n, device=candidates.device), first], found, first
+
+
+def nearest_point_on_box(
+    points_xy: torch.Tensor, centre_xy: torch.Tensor, yaw: torch.Tensor, half: torch.Tensor
+) -> torch.Tensor:
+    """(N, 2) the point of each rotated box (centre (N, 2), yaw (N,), half extents (N, 2))
+    nearest to `points_xy` (N, 2): the point itself when inside."""
+    box = torch.cat([centre_xy, yaw[:, None]], 1)
+    local = world_to_robot(points_xy, box).clamp(-half, half)
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    return centre_xy + torch.stack(
+        [c * local[:, 0] - s * local[:, 1], s * local[:, 0] + c * local[:, 1]], 1
+    )

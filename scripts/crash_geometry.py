@@ -1,0 +1,138 @@
+"""Where a policy's crashes touch the obstacles: inside the front laser's field or beside it.
+
+    .venv/bin/python scripts/crash_geometry.py --eval results/eval/bc_near_oracle_obstacles2
+
+Replays the crashed tasks of a finished `mani_dock.evaluate` run (the same checkpoint, seeds and
+options, from its config.json: deterministic policy, seeded episodes, so the same crashes) and,
+at each crash, finds the point of the nearest obstacle, furniture piece or wall the base touches
+and its bearing from the laser (which sees +-90 degrees from the front edge of the base). Prints
+a line per crash and, last, JSON with how many touched outside the laser's field and on which
+side.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+import tyro
+
+from mani_dock.evaluate import Args as EvalArgs
+from mani_dock.evaluate import make_env, make_policy
+from mani_dock.learning.evaluation import read_episodes
+from mani_dock.task import geometry
+
+KINDS = ("obstacle", "furniture", "wall")
+
+
+@dataclass
+class Args:
+    eval: Path
+    """an evaluate --out folder (config.json, episodes.csv)"""
+    limit: int = 0
+    """replay only the first N crashes (0: all)"""
+
+
+def touched(u) -> tuple[str, torch.Tensor]:
+    """The name and nearest point (2,) of the box or wall closest to the robot's base."""
+    base = u.agent.base_pose_2d[:1]
+    best = (math.inf, "", None)
+    for name, actors, halves in (
+        ("furniture", u.furniture, u.furniture_half),
+        ("obstacle", u.obstacles, u.obstacle_half),
+    ):
+        for k, actor in enumerate(actors):
+            centre = actor.pose.p[:1]
+            if float(centre[0, 2]) < -1:  # parked under the floor
+                continue
+            q = actor.pose.q[:1]
+            yaw = 2 * torch.atan2(q[:, 3], q[:, 0])
+            half = halves[0:1, k, :2]
+            near = geometry.nearest_point_on_box(base[:, :2], centre[:, :2], yaw, half)
+            d = float(torch.linalg.norm(near - base[:, :2]))
+            best = min(best, (d, name, near[0]), key=lambda b: b[0])
+    lo, hi = u.room_min[0], u.room_max[0]
+    x, y = float(base[0, 0]), float(base[0, 1])
+    walls = [
+        (x - lo[0], (lo[0], y)),
+        (hi[0] - x, (hi[0], y)),
+        (y - lo[1], (x, lo[1])),
+        (hi[1] - y, (x, hi[1])),
+    ]
+    d, point = min(walls, key=lambda w: float(w[0]))
+    if float(d) < best[0]:
+        best = (float(d), "wall", torch.tensor([float(point[0]), float(point[1])]))
+    return best[1], best[2]
+
+
+def main(args: Args) -> dict:
+    config_path, csv_path = args.eval / "config.json", args.eval / "episodes.csv"
+    if not config_path.is_file() or not csv_path.is_file():
+        raise SystemExit(f"{args.eval} is not an evaluate --out folder (config.json and a CSV)")
+    config = json.loads(config_path.read_text())
+    if config.get("policy") != "ppo" or config.get("detector") != "oracle":
+        raise SystemExit(f"{args.eval}: replays policy checkpoints with the oracle detector only")
+    crashes = [r for r in read_episodes(csv_path) if r["collision"]]
+    if args.limit:
+        crashes = crashes[: args.limit]
+    eval_args = EvalArgs(
+        checkpoint=Path(config["checkpoint"]),
+        obstacles=int(config["obstacles"]),
+        furniture=int(config["furniture"]),
+        time_limit_s=float(config["time_limit_s"]),
+    )
+    policy = make_policy("ppo", eval_args.checkpoint, "cpu")
+    torch.set_num_threads(1)
+    env = make_env(eval_args, policy, args.eval, "oracle")
+    agent = env.unwrapped.agent
+    offset = agent.laser_link.pose.p[0, :2] - agent.base_pose_2d[0, :2]
+    rows = []
+    for row in crashes:
+        obs, _ = env.reset(seed=row["seed"])
+        policy.reset(env)
+        u = env.unwrapped
+        steps = 0
+        while True:
+            obs, _, terminated, truncated, info = env.step(policy.act(obs))
+            steps += 1
+            if bool(terminated) or bool(truncated):
+                break
+        pose = u.agent.base_pose_2d[0]
+        what, point = touched(u)
+        laser = u.agent.laser_link.pose.p[0, :2]
+        bearing = math.degrees(
+            float(geometry.wrap_angle(torch.atan2(*(point - laser).flip(0)) - pose[2]))
+        )
+        rows.append(
+            dict(
+                seed=row["seed"],
+                replayed=bool(info["fail"]) and steps == row["steps"],
+                touched=what,
+                laser_bearing_deg=round(bearing, 1),
+                outside_laser_field=abs(bearing) > 90.0,
+                side="left" if bearing > 0 else "right",
+            )
+        )
+        print(json.dumps(rows[-1]), flush=True)
+    env.close()
+    outside = [r for r in rows if r["outside_laser_field"]]
+    summary = dict(
+        eval=str(args.eval),
+        crashes=len(rows),
+        replayed_exactly=sum(r["replayed"] for r in rows),
+        touched={
+            k: sum(r["touched"] == k for r in rows) for k in ("obstacle", "furniture", "wall")
+        },
+        outside_laser_field=len(outside),
+        outside_on_the_right=sum(r["side"] == "right" for r in outside),
+        laser_offset_m=round(float(torch.linalg.norm(offset)), 3),
+    )
+    print(json.dumps(summary))
+    return summary
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
