@@ -30,6 +30,10 @@ CONFIGS = {  # label: (arch, model kwargs)
         "ssdlite320_mobilenet_v3_large",
         dict(input_hw=[96, 128]),
     ),
+    "ssdlite320_mobilenet_v3_large@240x320": (  # the shipped models/detector.pt
+        "ssdlite320_mobilenet_v3_large",
+        dict(input_hw=[240, 320], anchor_scales=[0.06, 0.2, 0.35, 0.5, 0.65, 0.8, 1.0]),
+    ),
     "fasterrcnn_mobilenet_v3_large_320_fpn": (
         "fasterrcnn_mobilenet_v3_large_320_fpn",
         dict(min_size=320, max_size=640),

@@ -1,13 +1,14 @@
-"""Where a policy's crashes touch the obstacles: inside the front laser's field or beside it.
+"""How a policy's failed tasks end: where crashes touch, and where time-outs stand.
 
-    .venv/bin/python scripts/crash_geometry.py --eval results/eval/bc_near_oracle_obstacles2
+    .venv/bin/python scripts/failure_geometry.py --eval results/eval/bc_near_oracle_obstacles2
+    .venv/bin/python scripts/failure_geometry.py --eval results/eval/bc_near_oracle_obstacles0
 
-Replays the crashed tasks of a finished `mani_dock.evaluate` run (the same checkpoint, seeds and
-options, from its config.json: deterministic policy, seeded episodes, so the same crashes) and,
-at each crash, finds the point of the nearest obstacle, furniture piece or wall the base touches
-and its bearing from the laser (which sees +-90 degrees from the front edge of the base). Prints
-a line per crash and, last, JSON with how many touched outside the laser's field and on which
-side.
+Replays the failed tasks of a finished `mani_dock.evaluate` run (the same checkpoint, seeds and
+options, from its config.json: deterministic policy, seeded episodes, so the same failures).
+At each crash it finds the point of the nearest obstacle, furniture piece or wall the base
+touches and its bearing from the laser (which sees +-90 degrees from the front edge of the
+base); at each time-out, how far the robot is from its docked pose, how far off it heads, and
+how far it moved in the last 10 s. Prints a line per task and, last, JSON with the counts.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ class Args:
     eval: Path
     """an evaluate --out folder (config.json, episodes.csv)"""
     limit: int = 0
-    """replay only the first N crashes (0: all)"""
+    """replay only the first N failed tasks (0: all)"""
 
 
 def touched(u) -> tuple[str, torch.Tensor]:
@@ -75,9 +76,9 @@ def main(args: Args) -> dict:
     config = json.loads(config_path.read_text())
     if config.get("policy") != "ppo" or config.get("detector") != "oracle":
         raise SystemExit(f"{args.eval}: replays policy checkpoints with the oracle detector only")
-    crashes = [r for r in read_episodes(csv_path) if r["collision"]]
+    failed = [r for r in read_episodes(csv_path) if not r["success"]]
     if args.limit:
-        crashes = crashes[: args.limit]
+        failed = failed[: args.limit]
     eval_args = EvalArgs(
         checkpoint=Path(config["checkpoint"]),
         obstacles=int(config["obstacles"]),
@@ -89,18 +90,36 @@ def main(args: Args) -> dict:
     env = make_env(eval_args, policy, args.eval, "oracle")
     agent = env.unwrapped.agent
     offset = agent.laser_link.pose.p[0, :2] - agent.base_pose_2d[0, :2]
-    rows = []
-    for row in crashes:
+    rows, timeouts = [], []
+    for row in failed:
         obs, _ = env.reset(seed=row["seed"])
         policy.reset(env)
         u = env.unwrapped
-        steps = 0
+        steps, trail = 0, []
         while True:
             obs, _, terminated, truncated, info = env.step(policy.act(obs))
             steps += 1
+            trail.append(u.agent.base_pose_2d[0, :2].clone())
             if bool(terminated) or bool(truncated):
                 break
         pose = u.agent.base_pose_2d[0]
+        replayed = bool(info["fail"]) == row["collision"] and steps == row["steps"]
+        if not row["collision"]:
+            to_dock = u.docked_base_xy - pose[:2]
+            moved = trail[-1] - trail[max(0, len(trail) - 1 - 10 * u.control_freq)]
+            timeouts.append(
+                dict(
+                    seed=row["seed"],
+                    replayed=replayed,
+                    dock_distance_m=round(float(torch.linalg.norm(to_dock)), 2),
+                    heading_off_deg=round(
+                        math.degrees(float(geometry.wrap_angle(u.docking_heading - pose[2]))), 1
+                    ),
+                    moved_last_10s_m=round(float(torch.linalg.norm(moved)), 2),
+                )
+            )
+            print(json.dumps(timeouts[-1]), flush=True)
+            continue
         what, point = touched(u)
         laser = u.agent.laser_link.pose.p[0, :2]
         bearing = math.degrees(
@@ -109,7 +128,7 @@ def main(args: Args) -> dict:
         rows.append(
             dict(
                 seed=row["seed"],
-                replayed=bool(info["fail"]) and steps == row["steps"],
+                replayed=replayed,
                 touched=what,
                 laser_bearing_deg=round(bearing, 1),
                 outside_laser_field=abs(bearing) > 90.0,
@@ -119,16 +138,21 @@ def main(args: Args) -> dict:
         print(json.dumps(rows[-1]), flush=True)
     env.close()
     outside = [r for r in rows if r["outside_laser_field"]]
+    stuck = [t for t in timeouts if t["moved_last_10s_m"] < 0.05]
     summary = dict(
         eval=str(args.eval),
         crashes=len(rows),
-        replayed_exactly=sum(r["replayed"] for r in rows),
+        timeouts=len(timeouts),
+        replayed_exactly=sum(r["replayed"] for r in rows + timeouts),
         touched={
             k: sum(r["touched"] == k for r in rows) for k in ("obstacle", "furniture", "wall")
         },
         outside_laser_field=len(outside),
         outside_on_the_right=sum(r["side"] == "right" for r in outside),
         laser_offset_m=round(float(torch.linalg.norm(offset)), 3),
+        timeouts_standing_still=len(stuck),
+        their_dock_distance_m=sorted(t["dock_distance_m"] for t in stuck),
+        their_heading_off_deg=sorted(t["heading_off_deg"] for t in stuck),
     )
     print(json.dumps(summary))
     return summary
