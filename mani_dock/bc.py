@@ -121,7 +121,7 @@ def main(args: Args) -> dict:
         raise SystemExit(str(exc)) from None
     control_mode = demos["meta"]["control_mode"]
     memory = bool(demos["meta"].get("detection_memory", False))
-    laser_memory = bool(demos["meta"].get("laser_memory", False))
+    laser_memory = bool(demos["meta"]["laser_memory"])  # load_demos fills it for older files
     pooling = demos["meta"].get("lidar_pooling", LEGACY_LIDAR_POOLING)
     # the env tells the action box and checks the demos' observations are what it gives
     env = _dock_env(

@@ -134,15 +134,20 @@ class Args:
 # options that runs saved before they existed had at another value than today's default
 LEGACY_DEFAULTS = {"lidar_pooling": LEGACY_LIDAR_POOLING}
 
-# options a resumed run must keep
-RUN_DEFINING_ARGS = (
-    "reward",
+# what the network and its observations are: an --init-from policy must share them
+NETWORK_ARGS = (
     "discrete",
     "control_mode",
     "detection_memory",
     "lidar_pooling",
     "near_range_m",
     "laser_memory",
+)
+
+# options a resumed run must keep
+RUN_DEFINING_ARGS = (
+    "reward",
+    *NETWORK_ARGS,
     "num_envs",
     "num_steps",
     "obstacles",
@@ -216,25 +221,11 @@ def main(args: Args) -> dict:
     init = None
     if args.init_from is not None:
         init = load_policy_file(args.init_from, device)
-        keys = (
-            "discrete",
-            "control_mode",
-            "detection_memory",
-            "lidar_pooling",
-            "near_range_m",
-            "laser_memory",
-        )
+        defaults = arg_strings(Args())
         made_with = {
-            k: init["args"].get(k, LEGACY_DEFAULTS.get(k, str(getattr(Args(), k)))) for k in keys
+            k: init["args"].get(k, LEGACY_DEFAULTS.get(k, defaults[k])) for k in NETWORK_ARGS
         }
-        this_run = dict(
-            discrete=str(args.discrete),
-            control_mode=control_mode,
-            detection_memory=str(args.detection_memory),
-            lidar_pooling=args.lidar_pooling,
-            near_range_m=str(args.near_range_m),
-            laser_memory=str(args.laser_memory),
-        )
+        this_run = {k: arg_strings(args)[k] for k in NETWORK_ARGS} | {"control_mode": control_mode}
         if made_with != this_run:
             raise SystemExit(
                 f"--init-from {args.init_from} was made with {made_with}; this run uses {this_run}"

@@ -30,11 +30,11 @@ from mani_dock.perception.data import PatternDataset, collate, eval_transforms, 
 from mani_dock.perception.metrics import coco_map, predict
 from mani_dock.perception.model import (
     ARCHS,
-    CHECKPOINT_FORMAT,
     SSD_INPUT_HW,
     build_model,
     check_anchor_scales,
     check_input_hw,
+    load_checkpoint,
     save_checkpoint,
 )
 from mani_dock.runs import arg_strings, check_run_folder, pick_device, save_atomic, seed_everything
@@ -117,15 +117,13 @@ def model_kwargs(args: Args) -> dict:
 def load_init_weights(model: torch.nn.Module, path: Path, arch: str) -> None:
     """Copy a detector checkpoint's tensors into `model`; refuse another arch, or nothing fit."""
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:
-        raise SystemExit(f"--init-from {path}: not a readable detector checkpoint ({e})") from None
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise SystemExit(f"--init-from {path}: not a mani_dock detector checkpoint")
+        source, payload = load_checkpoint(path)
+    except (FileNotFoundError, ValueError) as e:
+        raise SystemExit(f"--init-from: {e}") from None
     if payload["arch"] != arch:
         raise SystemExit(f"--init-from {path} is a {payload['arch']}, this run a {arch}")
     own = model.state_dict()
-    fits = {k: v for k, v in payload["state_dict"].items() if k in own and own[k].shape == v.shape}
+    fits = {k: v for k, v in source.state_dict().items() if k in own and own[k].shape == v.shape}
     if not fits:
         raise SystemExit(f"--init-from {path}: no tensor fits this model")
     model.load_state_dict(fits, strict=False)
