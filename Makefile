@@ -24,7 +24,7 @@ lint: setup
 # often (~10 min: `models/bc_lm.pt`); a DAgger round in which the clone drives most of each
 # episode and BC again; then PPO on the shaped reward started from that policy with the BC loss
 # kept (~1 h 10 min on 2 cores), and the paper's evaluation of the clones and the PPO policy on
-# 100 tasks. Rerun after a kill: each finished step is kept, BC and PPO resume.
+# 100 tasks. Rerun after a kill: each finished step is kept; recordings, BC and PPO resume.
 DEMOS := data/demos/lm_free.npz
 DEMOS_OBSTACLES := data/demos/lm_obstacles2.npz data/demos/lm_obstacles2_b.npz
 RECORD := $(PY) -m mani_dock.expert --action-noise 0.3 --control-mode pd_base_vel_tilt_pos \

@@ -14,7 +14,6 @@ collision_rate.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import sys
 import time
@@ -39,6 +38,7 @@ from mani_dock.learning.evaluation import (
 from mani_dock.learning.policies import make_policy
 from mani_dock.paths import SHIPPED_DETECTOR
 from mani_dock.perception.coco import write_json_atomic
+from mani_dock.runs import file_digest
 from mani_dock.task.dock_env import CONTROL_FREQ
 
 
@@ -84,11 +84,6 @@ def _check(args: Args) -> Path:
     if args.policy == "ppo" and args.checkpoint is not None:
         name = f"{Path(args.checkpoint).stem}_{args.detector}"
     return args.out or Path("results/eval") / f"{name}_obstacles{args.obstacles}"
-
-
-def file_digest(path: Path) -> str:
-    """The first 16 hex digits of a file's SHA-256: the weights, whatever the file is called."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
 def _config(args: Args) -> dict:

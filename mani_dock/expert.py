@@ -14,6 +14,7 @@ With `--action-noise` the robot executes a perturbed action while the clean one 
 errors a cloned policy makes, instead of only the expert's own narrow path. With
 `--blind-search` it finds an out-of-view station as a mapless policy must (always turning left),
 and `--detection-memory` records the memory that lets a policy tell searching from driving on.
+A killed recording, rerun with the same options, goes on from its last saved episodes.
 Prints a line per episode and, last, a JSON summary.
 """
 
@@ -23,7 +24,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -33,9 +34,10 @@ import torch
 import tyro
 
 import mani_dock  # noqa: F401  (registers MobileDock-v1)
-from mani_dock.learning.demos import save_demos
+from mani_dock.learning.demos import EpisodeParts
 from mani_dock.learning.envs import EnvConfig, _dock_env
 from mani_dock.planning import OccupancyGrid, astar, fence_right_of
+from mani_dock.runs import file_digest
 from mani_dock.task.dock_env import MobileDockEnv
 from mani_dock.task.robot import Giraff
 
@@ -240,6 +242,9 @@ class Args:
     """the --rollout policy drives a random 0..N steps of each episode (seeded)"""
     lidar_pooling: Literal["min", "interpolate"] = "min"
     """how the recorded laser beams read the scan (MobileDock-v1's lidar_pooling)"""
+    save_every: int = 10
+    """with --record, keep the episodes so far in RECORD's `.parts/` folder every this many: a
+    killed recording, rerun with the same options, goes on from there"""
 
 
 def perturb(
@@ -303,6 +308,15 @@ def run_episode(
     return result
 
 
+def _steps(trace: list) -> dict[str, np.ndarray]:
+    """An episode's (obs, action) pairs as rgb, state and action arrays, one row per step."""
+    return dict(
+        rgb=torch.cat([o["rgb"] for o, _ in trace]).cpu().numpy(),
+        state=torch.cat([o["state"] for o, _ in trace]).cpu().numpy(),
+        actions=np.stack([a for _, a in trace]).astype(np.float32),
+    )
+
+
 def _rollout_policy(args: Args):
     """The --rollout policy, refused before any work unless it acts in this recording's
     controller and observations."""
@@ -350,6 +364,25 @@ def main(args: Args) -> dict:
         raise SystemExit("--laser-memory is an observation option: it needs --record")
     if args.clearance < 0:
         raise SystemExit(f"--clearance must be >= 0, got {args.clearance}")
+    if args.save_every <= 0:
+        raise SystemExit(f"--save-every must be positive, got {args.save_every}")
+    parts, done = None, []
+    if args.record is not None:
+        # everything but how many episodes and how often to save defines the recording
+        options = {
+            k: str(v) for k, v in asdict(args).items() if k not in ("episodes", "save_every")
+        }
+        if args.rollout is not None and args.rollout.is_file():
+            options["rollout_sha256"] = file_digest(args.rollout)  # the weights, not the name
+        parts = EpisodeParts(args.record, options, args.save_every)
+        done = parts.resume()
+        if len(done) > args.episodes:
+            raise SystemExit(
+                f"{parts.dir} already holds {len(done)} episodes, more than --episodes"
+                f" {args.episodes}"
+            )
+        if done:
+            print(f"resuming {args.record}: {len(done)} episodes recorded before", flush=True)
     learner = None
     if args.rollout is not None:
         learner = _rollout_policy(args)
@@ -384,35 +417,32 @@ def main(args: Args) -> dict:
     if learner is not None:
         learner.reset(env)  # builds its network for this env, refusing other observations
     control_mode = env.unwrapped.control_mode
-    results, demos = [], []
+    results = list(done)
     t0 = time.time()
-    for i in range(args.episodes):
-        trace = [] if args.record is not None else None
-        r = run_episode(
-            env, expert, args.seed + i, trace, args.action_noise, learner, args.rollout_steps
-        )
-        # DAgger keeps every labelled state, the learner's crashes included
-        if trace and (r["success"] or learner is not None):
-            demos += trace
-        results.append(r)
-        rate = sum(x["success"] for x in results) / len(results)
-        print(
-            f"episode {i + 1}/{args.episodes} seed={r['seed']} success={r['success']} "
-            f"collision={r['collision']} time={r['time_s']:.1f}s "
-            f"start={r['initial_distance']:.2f}m "
-            f"| success rate {rate:.3f} | {time.time() - t0:.0f}s elapsed",
-            flush=True,
-        )
-    env.close()
-    if args.record is not None:
-        if not demos:
-            raise SystemExit("no docked episode to record")
-        save_demos(
-            args.record,
-            rgb=torch.cat([o["rgb"] for o, _ in demos]).cpu().numpy(),
-            state=torch.cat([o["state"] for o, _ in demos]).cpu().numpy(),
-            actions=np.stack([a for _, a in demos]),
-            meta=dict(
+    try:
+        for i in range(len(done), args.episodes):
+            trace = [] if parts is not None else None
+            r = run_episode(
+                env, expert, args.seed + i, trace, args.action_noise, learner, args.rollout_steps
+            )
+            results.append(r)
+            if parts is not None:
+                # DAgger keeps every labelled state, the learner's crashes included
+                keep = trace if r["success"] or learner is not None else []
+                parts.add(r, _steps(keep) if keep else None)
+            rate = sum(x["success"] for x in results) / len(results)
+            print(
+                f"episode {i + 1}/{args.episodes} seed={r['seed']} success={r['success']} "
+                f"collision={r['collision']} time={r['time_s']:.1f}s "
+                f"start={r['initial_distance']:.2f}m "
+                f"| success rate {rate:.3f} | {time.time() - t0:.0f}s elapsed",
+                flush=True,
+            )
+    finally:
+        env.close()
+    if parts is not None:
+        steps = parts.finish(
+            dict(
                 episodes=sum(r["success"] for r in results),
                 control_mode=control_mode,
                 seed=args.seed,
@@ -426,13 +456,9 @@ def main(args: Args) -> dict:
                 lidar_pooling=args.lidar_pooling,
                 laser_memory=args.laser_memory,
                 clearance=args.clearance,
-                obs_shapes=dict(
-                    rgb=list(demos[0][0]["rgb"].shape[1:]),
-                    state=list(demos[0][0]["state"].shape[1:]),
-                ),
-            ),
+            )
         )
-        print(f"recorded {len(demos)} steps to {args.record}", flush=True)
+        print(f"recorded {steps} steps to {args.record}", flush=True)
     wins = [r for r in results if r["success"]]
     summary = dict(
         episodes=len(results),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import random
@@ -11,6 +12,11 @@ from typing import Any
 
 import numpy as np
 import torch
+
+
+def file_digest(path: Path) -> str:
+    """The first 16 hex digits of a file's SHA-256: the weights, whatever the file is called."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
 def pick_device(spec: str) -> torch.device:

@@ -111,3 +111,46 @@ def test_near_steps_are_drawn_more_often():
     assert step_weights(state, [(4, 94)], Args(near_range_m=1.5)) is None
     state[2, 97] = 0.5  # one beside the base, in the laser memory's columns only
     assert step_weights(state, [(4, 94), (94, 100)], args).tolist() == [1.0, 4.0, 4.0]
+
+
+def test_a_killed_recording_resumes_where_it_stopped(tmp_path, dart_demos, monkeypatch):
+    """Episodes are kept in parts as they finish; the rerun records only the rest, and the file
+    is the one an uninterrupted recording writes."""
+    from mani_dock import expert as expert_module
+    from mani_dock.expert import Args as ExpertArgs
+    from mani_dock.learning.demos import load_demos
+
+    record = tmp_path / "dart.npz"
+    args = dict(episodes=2, seed=3, furniture=0, record=record, action_noise=0.3)
+    args.update(control_mode="pd_base_vel_tilt_pos", save_every=1)
+    run, seeds = expert_module.run_episode, []
+
+    def killed_at_the_second(env, expert, seed, *rest):
+        seeds.append(seed)
+        if len(seeds) == 2:
+            raise KeyboardInterrupt
+        return run(env, expert, seed, *rest)
+
+    monkeypatch.setattr(expert_module, "run_episode", killed_at_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        expert_module.main(ExpertArgs(**args))
+    assert not record.exists() and len(list(tmp_path.glob("dart.parts/part_*.npz"))) == 1
+    with pytest.raises(SystemExit, match="seed='3' there, '4' now"):
+        expert_module.main(ExpertArgs(**{**args, "seed": 4}))  # refused before any episode
+    assert seeds == [3, 4]
+
+    monkeypatch.setattr(
+        expert_module,
+        "run_episode",
+        lambda env, expert, seed, *rest: seeds.append(seed) or run(env, expert, seed, *rest),
+    )
+    summary = expert_module.main(ExpertArgs(**args))
+    assert seeds == [3, 4, 4] and summary["episodes"] == 2 and summary["success_rate"] == 1.0
+    assert not (tmp_path / "dart.parts").exists()
+    resumed, whole = load_demos(record), load_demos(dart_demos)
+    for key in ("rgb", "state", "actions"):
+        assert torch.equal(resumed[key], whole[key])
+    assert (
+        resumed["meta"]["episodes"] == 2
+        and resumed["meta"]["obs_shapes"] == (whole["meta"]["obs_shapes"])
+    )

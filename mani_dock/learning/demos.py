@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -34,6 +35,98 @@ def save_demos(
         meta=np.array(json.dumps(meta)),
     )
     os.replace(tmp, path)
+
+
+STEP_KEYS = ("rgb", "state", "actions")
+
+
+class EpisodeParts:
+    """A recording in progress, kept as a folder of parts beside its file (`NAME.parts/`) so a
+    killed recording resumes: every `every` episodes the new steps and per-episode results go to
+    one more part, written atomically; `finish` joins them into the demonstrations file and
+    removes the folder. `options` (what defines the recording) must match to resume."""
+
+    def __init__(self, path: Path, options: dict, every: int):
+        if every <= 0:
+            raise ValueError(f"a part every {every} episodes: it must be positive")
+        self.path, self.options, self.every = Path(path), options, every
+        self.dir = self.path.with_name(self.path.stem + ".parts")
+        self.results: list[dict] = []
+        self._saved: list[dict[str, np.ndarray]] = []
+        self._new: list[dict[str, np.ndarray]] = []
+        self._new_results: list[dict] = []
+
+    def resume(self) -> list[dict]:
+        """The results of the episodes already recorded (none for a new recording); a clear
+        error when the folder was made with other options."""
+        manifest = self.dir / "options.json"
+        if not manifest.is_file():
+            return []
+        made_with = json.loads(manifest.read_text())
+        changed = sorted(
+            k
+            for k in made_with.keys() | self.options.keys()
+            if made_with.get(k) != self.options.get(k)
+        )
+        if changed:
+            diff = ", ".join(
+                f"{k}={made_with.get(k)!r} there, {self.options.get(k)!r} now" for k in changed
+            )
+            raise SystemExit(
+                f"{self.dir} holds a recording made with other options ({diff}): rerun it with"
+                " those, or delete the folder to start afresh"
+            )
+        for part in sorted(self.dir.glob("part_*.npz")):
+            with np.load(part) as data:
+                if "actions" in data:  # a part of failed episodes only keeps no step
+                    self._saved.append({k: data[k] for k in STEP_KEYS})
+                self.results += json.loads(str(data["results"]))
+        return list(self.results)
+
+    def add(self, result: dict, steps: dict[str, np.ndarray] | None = None) -> None:
+        """One finished episode: its result and the steps to keep (rgb, state, actions), if any."""
+        if steps is not None:
+            self._new.append(steps)
+        self._new_results.append(result)
+        self.results.append(result)
+        if len(self._new_results) >= self.every:
+            self._write_part()
+
+    def _write_part(self) -> None:
+        if not self._new_results:
+            return
+        self.dir.mkdir(parents=True, exist_ok=True)
+        manifest = self.dir / "options.json"
+        if not manifest.is_file():
+            manifest.write_text(json.dumps(self.options, indent=1))
+        chunk = (
+            {k: np.concatenate([e[k] for e in self._new]) for k in STEP_KEYS} if self._new else {}
+        )
+        first = len(self.results) - len(self._new_results)
+        part = self.dir / f"part_{first:06d}.npz"
+        tmp = part.with_name(part.stem + ".tmp.npz")
+        np.savez_compressed(tmp, **chunk, results=np.array(json.dumps(self._new_results)))
+        os.replace(tmp, part)
+        if chunk:
+            self._saved.append(chunk)
+        self._new, self._new_results = [], []
+
+    def steps(self) -> dict[str, np.ndarray]:
+        """All kept steps so far, in episode order."""
+        chunks = self._saved + self._new
+        if not chunks:
+            return {}
+        return {k: np.concatenate([c[k] for c in chunks]) for k in STEP_KEYS}
+
+    def finish(self, meta: dict) -> int:
+        """Write the demonstrations file (atomically) and remove the parts; the steps written."""
+        steps = self.steps()
+        if not steps:
+            raise SystemExit("no docked episode to record")
+        shapes = {k: list(steps[k].shape[1:]) for k in ("rgb", "state")}
+        save_demos(self.path, **steps, meta=dict(meta, obs_shapes=shapes))
+        shutil.rmtree(self.dir, ignore_errors=True)
+        return len(steps["actions"])
 
 
 # what every file of one training set must agree on
