@@ -5,8 +5,8 @@ lighting, CPU speed, and (optionally) an ONNX export checked against onnxruntime
         --split train --onnx-check
 
 Last line: JSON with map50, map, images, ms_per_image (CPU, one thread, batch 1, the dataset's
-resolution) and, with --onnx-check, onnx_max_abs_diff and onnx_ms_per_image (onnxruntime, one
-thread, the same images).
+resolution), map50_by_area (mAP@0.5 and box count per area band) and, with --onnx-check,
+onnx_max_abs_diff and onnx_ms_per_image (onnxruntime, one thread, the same images).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import tyro
 
 from mani_dock.perception.coco import load_coco, write_json_atomic
 from mani_dock.perception.data import PatternDataset
-from mani_dock.perception.metrics import coco_map, predict
+from mani_dock.perception.metrics import area_bands, coco_map, map50_by_area, predict
 from mani_dock.perception.model import load_checkpoint
 from mani_dock.perception.onnx_export import export_onnx, onnx_max_abs_diff, onnx_ms_per_image
 
@@ -36,6 +36,8 @@ class Args:
     """split name (train / val) or a COCO JSON path"""
     light_quantile: float = 0.1
     """the darkest and brightest this share of images form the lighting subsets"""
+    area_edges: tuple[float, ...] = (150.0, 600.0)
+    """px² edges of the box-area bands mAP@0.5 is also given for (far patterns are small)"""
     timing_images: int = 50
     onnx_check: bool = False
     export_onnx: Path | None = None
@@ -46,6 +48,10 @@ class Args:
 
 
 def main(args: Args) -> dict:
+    try:
+        bands = area_bands(list(args.area_edges))
+    except ValueError as exc:
+        raise SystemExit(f"--area-edges: {exc}") from None
     model, info = load_checkpoint(args.checkpoint)
     dataset = PatternDataset(args.data, args.split)
     doc = load_coco(dataset.annotation_file)
@@ -56,6 +62,7 @@ def main(args: Args) -> dict:
     detections, _ = predict(model, dataset, torch.device(args.device))
     result = dict(checkpoint=str(args.checkpoint), arch=info["arch"], images=len(dataset))
     result.update(coco_map(dataset.annotation_file, detections))
+    result["map50_by_area"] = map50_by_area(dataset.annotation_file, detections, bands)
     levels = {im["id"]: im.get("light_level") for im in doc["images"]}
     if all(v is not None for v in levels.values()) and len(levels) >= 10:
         values = np.array(list(levels.values()))

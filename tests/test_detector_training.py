@@ -127,6 +127,10 @@ def test_eval_reports_map_speed_and_onnx(tiny_dataset, two_epoch_run, tmp_path, 
     for key in ("map50", "map", "images", "ms_per_image", "onnx_max_abs_diff", "onnx_ms_per_image"):
         assert key in result
     assert 0.0 <= result["map50"] <= 1.0 and result["images"] == 6 and result["ms_per_image"] > 0
+    boxes = len(
+        json.loads((tiny_dataset / "annotations" / "train.json").read_text())["annotations"]
+    )
+    assert sum(band["boxes"] for band in result["map50_by_area"].values()) == boxes
     assert (tmp_path / "det.onnx").stat().st_size > 1e6
     # an untrained model scores every box alike, so NMS may keep other boxes among equals:
     # this checks that onnxruntime runs the export and gives boxes and scores of the same kind
@@ -173,3 +177,28 @@ def test_anchor_scales_and_init_from(tiny_dataset, two_epoch_run, tmp_path, caps
     with pytest.raises(SystemExit, match="pick one"):
         _train(tiny_dataset, out, epochs=1, resume=True, init_from=two_epoch_run / "best.pt")
     assert not any((tmp_path / x).exists() for x in "fgh")
+
+
+def test_map50_by_area_bands(tiny_dataset):
+    from mani_dock.perception.coco import load_coco
+    from mani_dock.perception.metrics import area_bands, map50_by_area
+
+    bands = area_bands([150, 600])
+    assert bands == {"<150": [0.0, 150], "150-600": [150, 600], ">=600": [600, 1e10]}
+    for bad in ([], [600, 150], [0, 10], [5, 5]):
+        with pytest.raises(ValueError, match="increasing"):
+            area_bands(bad)
+    annotations = tiny_dataset / "annotations" / "train.json"
+    truth = load_coco(annotations)["annotations"]
+    perfect = [
+        dict(image_id=a["image_id"], category_id=a["category_id"], bbox=a["bbox"], score=1.0)
+        for a in truth
+    ]
+    edges = sorted(a["area"] for a in truth)
+    split = area_bands([(edges[0] + edges[-1]) / 2])  # a band on each side of the middle
+    found = map50_by_area(annotations, perfect, split)
+    assert sum(b["boxes"] for b in found.values()) == len(truth)
+    assert all(b["map50"] == 1.0 for b in found.values() if b["boxes"])
+    small = [d for d, a in zip(perfect, truth, strict=True) if a["area"] >= edges[-1]]
+    missed = map50_by_area(annotations, small, split)  # only the largest found
+    assert missed[next(iter(split))]["map50"] == 0.0

@@ -54,3 +54,43 @@ def coco_map(
         ev.accumulate()
         ev.summarize()
     return dict(map=float(ev.stats[0]), map50=float(ev.stats[1]))
+
+
+def area_bands(edges: list[float]) -> dict[str, list[float]]:
+    """Box-area bands (px²) from their edges: [150, 600] -> <150, 150-600, >=600."""
+    if not edges or list(edges) != sorted(edges) or edges[0] <= 0 or len(set(edges)) < len(edges):
+        raise ValueError(f"area band edges must be positive and increasing, got {list(edges)}")
+    names = [f"<{edges[0]:g}"]
+    names += [f"{a:g}-{b:g}" for a, b in zip(edges[:-1], edges[1:], strict=False)]
+    names += [f">={edges[-1]:g}"]
+    bounds = [0.0, *edges, 1e10]
+    return {name: [bounds[i], bounds[i + 1]] for i, name in enumerate(names)}
+
+
+def map50_by_area(
+    annotation_file, detections: list[dict], bands: dict[str, list[float]]
+) -> dict[str, dict]:
+    """mAP@.5 of the ground-truth boxes in each area band (`area_bands`) and how many there are:
+    pycocotools' area ranges set to ours (its own small/medium/large suit 640-px photos)."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        gt = COCO(str(annotation_file))
+        counts = {name: 0 for name in bands}
+        for ann in gt.dataset["annotations"]:
+            for name, (lo, hi) in bands.items():
+                counts[name] += lo <= ann["area"] < hi
+        if not detections:
+            return {name: dict(map50=0.0, boxes=counts[name]) for name in bands}
+        ev = COCOeval(gt, gt.loadRes(detections), iouType="bbox")
+        ev.params.areaRng = [[0.0, 1e10], *bands.values()]
+        ev.params.areaRngLbl = ["all", *bands]
+        ev.evaluate()
+        ev.accumulate()
+    # precision[iou, recall, class, area, max_dets] at IoU 0.5 and the most detections
+    precision = ev.eval["precision"][0, :, :, :, -1]
+    out = {}
+    for a, name in enumerate(bands, start=1):
+        p = precision[..., a]
+        out[name] = dict(
+            map50=float(p[p > -1].mean()) if (p > -1).any() else None, boxes=counts[name]
+        )
+    return out
