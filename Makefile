@@ -30,7 +30,8 @@ DEMOS_OBSTACLES := data/demos/lm_obstacles2.npz data/demos/lm_obstacles2_b.npz
 RECORD := $(PY) -m mani_dock.expert --action-noise 0.3 --control-mode pd_base_vel_tilt_pos \
 	--blind-search --detour-left --detection-memory --laser-memory --clearance 0.15
 BC := runs/bc_lm
-DAGGER := data/demos/lm_dagger_obstacles2.npz data/demos/lm_dagger_obstacles2_b.npz
+DAGGER := data/demos/lm_dagger_obstacles2.npz data/demos/lm_dagger_obstacles2_b.npz \
+	data/demos/lm_dagger_free.npz
 BC_DAGGER := runs/bc_lm_dagger
 NEAR := --near-range-m 1.5 --near-weight 3
 RUN := runs/ppo_shaped_lm
@@ -51,9 +52,9 @@ $(BC)/done: $(DEMOS) $(DEMOS_OBSTACLES)
 		--out results/eval/make_train_bc
 	touch $@
 
-# DAgger: the cloned policy drives the first 0-200 steps of 300 two-obstacle episodes (most of
-# one), the expert labels every state it visits and then takes over (~20 min side by side); BC
-# again on everything
+# DAgger: the cloned policy drives the first 0-200 steps of 300 two-obstacle and 150
+# obstacle-free episodes (most of one), the expert labels every state it visits and then takes
+# over (~25 min side by side); BC again on everything
 data/demos/lm_dagger_obstacles2.npz: $(BC)/done
 	$(RECORD) --rollout $(BC)/policy.pt --rollout-steps 200 --episodes 150 --obstacles 2 \
 		--seed 87000 --record $@
@@ -61,6 +62,9 @@ data/demos/lm_dagger_obstacles2.npz: $(BC)/done
 data/demos/lm_dagger_obstacles2_b.npz: $(BC)/done
 	$(RECORD) --rollout $(BC)/policy.pt --rollout-steps 200 --episodes 150 --obstacles 2 \
 		--seed 88000 --record $@
+
+data/demos/lm_dagger_free.npz: $(BC)/done
+	$(RECORD) --rollout $(BC)/policy.pt --rollout-steps 200 --episodes 150 --seed 89000 --record $@
 
 $(BC_DAGGER)/done: $(DEMOS) $(DEMOS_OBSTACLES) $(DAGGER)
 	$(PY) -m mani_dock.bc --demos $(DEMOS) $(DEMOS_OBSTACLES) $(DAGGER) $(NEAR) \
