@@ -14,6 +14,8 @@ With `--action-noise` the robot executes a perturbed action while the clean one 
 errors a cloned policy makes, instead of only the expert's own narrow path. With
 `--blind-search` it finds an out-of-view station as a mapless policy must (always turning left),
 and `--detection-memory` records the memory that lets a policy tell searching from driving on.
+With `--detector model` the recorded state holds the fine-tuned detector's detections instead of
+the oracle's, so a clone learns to act on what it will see with the detector in the loop.
 A killed recording, rerun with the same options, goes on from its last saved episodes.
 Prints a line per episode and, last, a JSON summary.
 """
@@ -36,6 +38,7 @@ import tyro
 import mani_dock  # noqa: F401  (registers MobileDock-v1)
 from mani_dock.learning.demos import EpisodeParts
 from mani_dock.learning.envs import EnvConfig, _dock_env
+from mani_dock.paths import SHIPPED_DETECTOR
 from mani_dock.planning import OccupancyGrid, astar, fence_right_of
 from mani_dock.runs import file_digest
 from mani_dock.task.dock_env import MobileDockEnv
@@ -211,8 +214,8 @@ class Args:
     obs_mode: str = "state"
     """observation mode of the env (the expert reads true poses; 'state' renders least)"""
     record: Path | None = None
-    """write demonstrations here (.npz) in PPO's observation format (rgb + state, oracle
-    detector); --obs-mode is then PPO's"""
+    """write demonstrations here (.npz) in PPO's observation format (rgb + state, the detections
+    of --detector); --obs-mode is then PPO's"""
     control_mode: Literal["pd_base_vel_tilt_delta", "pd_base_vel_tilt_pos"] = (
         "pd_base_vel_tilt_delta"
     )
@@ -242,6 +245,11 @@ class Args:
     """the --rollout policy drives a random 0..N steps of each episode (seeded)"""
     lidar_pooling: Literal["min", "interpolate"] = "min"
     """how the recorded laser beams read the scan (MobileDock-v1's lidar_pooling)"""
+    detector: Literal["oracle", "model"] = "oracle"
+    """with --record, the detections the recorded state holds: the oracle's, or the fine-tuned
+    detector's (what a policy meets with it in the loop; the expert itself reads true poses)"""
+    detector_checkpoint: Path = SHIPPED_DETECTOR
+    """the detector for --detector model"""
     save_every: int = 10
     """with --record, keep the episodes so far in RECORD's `.parts/` folder every this many: a
     killed recording, rerun with the same options, goes on from there"""
@@ -364,6 +372,10 @@ def main(args: Args) -> dict:
         raise SystemExit("--laser-memory is an observation option: it needs --record")
     if args.clearance < 0:
         raise SystemExit(f"--clearance must be >= 0, got {args.clearance}")
+    if args.detector == "model" and args.record is None:
+        raise SystemExit("--detector model sets the recorded detections: it needs --record")
+    if args.detector == "model" and not args.detector_checkpoint.is_file():
+        raise SystemExit(f"--detector model: no detector checkpoint at {args.detector_checkpoint}")
     if args.save_every <= 0:
         raise SystemExit(f"--save-every must be positive, got {args.save_every}")
     parts, done = None, []
@@ -374,6 +386,8 @@ def main(args: Args) -> dict:
         }
         if args.rollout is not None and args.rollout.is_file():
             options["rollout_sha256"] = file_digest(args.rollout)  # the weights, not the name
+        if args.detector == "model":
+            options["detector_sha256"] = file_digest(args.detector_checkpoint)
         parts = EpisodeParts(args.record, options, args.save_every)
         done = parts.resume()
         if len(done) > args.episodes:
@@ -390,13 +404,16 @@ def main(args: Args) -> dict:
         config = EnvConfig(
             num_envs=1,
             obstacles=args.obstacles,
-            detector="oracle",
+            detector=args.detector,
             control_mode=args.control_mode,
             detection_memory=args.detection_memory,
             lidar_pooling=args.lidar_pooling,
             laser_memory=args.laser_memory,
         )
-        env = _dock_env(config, furniture=args.furniture)
+        detector_kwargs = (
+            dict(checkpoint=str(args.detector_checkpoint)) if args.detector == "model" else {}
+        )
+        env = _dock_env(config, furniture=args.furniture, detector_kwargs=detector_kwargs)
     else:
         env = gym.make(
             "MobileDock-v1",
@@ -456,6 +473,7 @@ def main(args: Args) -> dict:
                 lidar_pooling=args.lidar_pooling,
                 laser_memory=args.laser_memory,
                 clearance=args.clearance,
+                detector=args.detector,
             )
         )
         print(f"recorded {steps} steps to {args.record}", flush=True)

@@ -154,3 +154,26 @@ def test_a_killed_recording_resumes_where_it_stopped(tmp_path, dart_demos, monke
         resumed["meta"]["episodes"] == 2
         and resumed["meta"]["obs_shapes"] == (whole["meta"]["obs_shapes"])
     )
+
+
+def test_recording_with_the_detector_in_the_loop(tmp_path, dart_demos):
+    """The expert drives by true poses, so the episode is the oracle recording's first one; only
+    the detections in the state are the fine-tuned detector's."""
+    from mani_dock.expert import Args as ExpertArgs
+    from mani_dock.expert import main as expert_main
+    from mani_dock.learning.demos import load_demos
+    from mani_dock.learning.envs import laser_columns
+
+    with pytest.raises(SystemExit, match="needs --record"):
+        expert_main(ExpertArgs(episodes=1, detector="model"))
+    record = tmp_path / "model.npz"
+    args = dict(episodes=1, seed=3, furniture=0, record=record, action_noise=0.3)
+    expert_main(ExpertArgs(**args, control_mode="pd_base_vel_tilt_pos", detector="model"))
+    seen, oracle = load_demos(record), load_demos(dart_demos)
+    n = len(seen["actions"])
+    assert seen["meta"]["detector"] == "model" and 0 < n < len(oracle["actions"])
+    assert torch.equal(seen["actions"], oracle["actions"][:n])
+    assert torch.equal(seen["rgb"], oracle["rgb"][:n])
+    start, stop = laser_columns()
+    assert torch.equal(seen["state"][:, :stop], oracle["state"][:n, :stop])
+    assert not torch.equal(seen["state"][:, stop:], oracle["state"][:n, stop:])
