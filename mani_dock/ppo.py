@@ -115,6 +115,10 @@ class Args:
     init_from: Path | None = None
     """start a new run from these policy weights (a policy.pt of mani_dock.bc or mani_dock.ppo)
     instead of random ones"""
+    critic_warmup_iters: int = 0
+    """the first iterations fit the critic's head alone on the policy's fixed features and
+    leave the policy as it is: a policy from --init-from starts with an untrained critic, whose
+    first advantages are noise"""
     runs_dir: Path = Path("runs")
     resume: bool = False
     device: str = "auto"
@@ -158,6 +162,7 @@ RUN_DEFINING_ARGS = (
     "collision_penalty",
     "curriculum",
     "train_episode_steps",
+    "critic_warmup_iters",
 )
 
 
@@ -199,6 +204,8 @@ def main(args: Args) -> dict:
         raise SystemExit(f"--bc-steps must be >= 0, got {args.bc_steps}")
     if args.bc_coef < 0:
         raise SystemExit(f"--bc-coef must be >= 0, got {args.bc_coef}")
+    if args.critic_warmup_iters < 0:
+        raise SystemExit(f"--critic-warmup-iters must be >= 0, got {args.critic_warmup_iters}")
     if args.near_range_m < 0:
         raise SystemExit(f"--near-range-m must be >= 0, got {args.near_range_m}")
     if args.laser_memory and args.near_range_m <= 0:
@@ -375,10 +382,20 @@ def main(args: Args) -> dict:
         mb = batch // args.num_minibatches
         bc_weight = bc_strength(args.bc_coef, args.bc_steps, global_step)
         clipfracs = []
+        warmup = iteration < args.critic_warmup_iters
         for _ in range(args.update_epochs):
             order = torch.randperm(batch, device=device)
             for start in range(0, batch, mb):
                 idx = order[start : start + mb]
+                if warmup:
+                    newvalue = agent.value(
+                        {"rgb": b_rgb[idx], "state": b_state[idx]}, detach_features=True
+                    )
+                    v_loss = 0.5 * ((newvalue - b_returns[idx]) ** 2).mean()
+                    optimizer.zero_grad()
+                    (args.vf_coef * v_loss).backward()
+                    optimizer.step()
+                    continue
                 _, newlogp, entropy, newvalue = agent.act(
                     {"rgb": b_rgb[idx], "state": b_state[idx]},
                     b_actions[idx].long() if args.discrete else b_actions[idx],
@@ -405,7 +422,7 @@ def main(args: Args) -> dict:
                 loss.backward()
                 nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
                 optimizer.step()
-            if args.target_kl and approx_kl > args.target_kl:
+            if not warmup and args.target_kl and approx_kl > args.target_kl:
                 break
         # new observation statistics only between updates, so each update's ratios are exact
         agent.state_norm.update(b_state)
@@ -415,12 +432,14 @@ def main(args: Args) -> dict:
         if curriculum is not None:
             writer.add_scalar("charts/curriculum_level", curriculum.level, global_step)
         writer.add_scalar("losses/value_loss", v_loss.item(), global_step)
-        writer.add_scalar("losses/policy_loss", pg_loss.item(), global_step)
-        writer.add_scalar("losses/entropy", entropy.mean().item(), global_step)
-        writer.add_scalar("losses/approx_kl", approx_kl.item(), global_step)
-        writer.add_scalar("losses/clipfrac", float(np.mean(clipfracs)), global_step)
         writer.add_scalar("losses/explained_variance", float(explained), global_step)
-        if demos is not None:
+        writer.add_scalar("charts/critic_warmup", float(warmup), global_step)
+        if not warmup:
+            writer.add_scalar("losses/policy_loss", pg_loss.item(), global_step)
+            writer.add_scalar("losses/entropy", entropy.mean().item(), global_step)
+            writer.add_scalar("losses/approx_kl", approx_kl.item(), global_step)
+            writer.add_scalar("losses/clipfrac", float(np.mean(clipfracs)), global_step)
+        if demos is not None and not warmup:
             writer.add_scalar("losses/bc_loss", bc_loss.item(), global_step)
             writer.add_scalar("charts/bc_weight", bc_weight, global_step)
         writer.add_scalar("time/rollout_time", t_update - t_rollout, global_step)

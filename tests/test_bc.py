@@ -88,6 +88,18 @@ def test_bc_fits_the_demos_resumes_and_seeds_ppo(tmp_path, dart_demos, capsys, p
     ft_w = torch.load(tmp_path / "ft" / "policy.pt", weights_only=True)["agent"]["actor.weight"]
     assert torch.allclose(bc_w, ft_w, atol=1e-6)  # PPO started from the cloned weights
 
+    with pytest.raises(SystemExit, match="--critic-warmup-iters"):
+        ppo_main(ppo_args(tmp_path, **{**tiny, "exp_name": "w"}, critic_warmup_iters=-1))
+    ppo_main(
+        ppo_args(tmp_path, **{**tiny, "exp_name": "warm"}, init_from=policy, critic_warmup_iters=1)
+    )
+    cloned = torch.load(policy, weights_only=True)["agent"]
+    warm = torch.load(tmp_path / "warm" / "policy.pt", weights_only=True)["agent"]
+    moved = {k for k in cloned if not torch.equal(cloned[k], warm[k])}
+    # the critic's head learnt; the policy (and the features it shares) did not move
+    assert {"critic.weight", "critic.bias"} <= moved
+    assert moved <= {"critic.weight", "critic.bias"} | {k for k in cloned if "state_norm" in k}
+
 
 def test_bc_refuses_bad_input_before_any_work(tmp_path):
     with pytest.raises(SystemExit, match="does not exist"):

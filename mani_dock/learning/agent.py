@@ -134,8 +134,11 @@ class DockingAgent(nn.Module):
         """The state's columns of ranges in metres the proximity MLP reads."""
         return [c for c in (self.laser, self.laser_memory) if c is not None]
 
-    def value(self, obs) -> torch.Tensor:
-        return self.critic(self.features(obs)).squeeze(-1)
+    def value(self, obs, detach_features: bool = False) -> torch.Tensor:
+        """The critic's estimate; `detach_features` trains the critic head alone (its warm-up
+        on a cloned policy's features, which it must not move)."""
+        h = self.features(obs)
+        return self.critic(h.detach() if detach_features else h).squeeze(-1)
 
     def _dist(self, h: torch.Tensor):
         if self.discrete:
