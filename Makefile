@@ -22,8 +22,9 @@ lint: setup
 # obstacles (~35 min side by side); behaviour cloning into the paper's network, which also reads
 # the proximity of the laser and its memory within 1.5 m, with the steps that close drawn 4x as
 # often (~10 min: `models/bc_lm.pt`); a DAgger round in which the clone drives most of each
-# episode and BC again; then PPO on the shaped reward started from that policy with the BC loss
-# kept (~1 h 10 min on 2 cores), and the paper's evaluation of the clones and the PPO policy on
+# episode and BC again; then PPO on the shaped reward, with two obstacles, started from that
+# policy (its critic fitted alone for the first 10 iterations) with the BC loss kept (~1 h 10 min
+# on 2 cores), and the paper's evaluation of the clones and the PPO policy on
 # 100 tasks. Rerun after a kill: each finished step is kept; recordings, BC and PPO resume.
 DEMOS := data/demos/lm_free.npz
 DEMOS_OBSTACLES := data/demos/lm_obstacles2.npz data/demos/lm_obstacles2_b.npz
@@ -75,7 +76,7 @@ $(BC_DAGGER)/done: $(DEMOS) $(DEMOS_OBSTACLES) $(DAGGER)
 
 train: setup $(BC_DAGGER)/done
 	$(PY) -m mani_dock.ppo --exp-name $(notdir $(RUN)) --detection-memory --laser-memory \
-		--near-range-m 1.5 \
+		--near-range-m 1.5 --obstacles 2 --critic-warmup-iters 10 \
 		--bc-demos $(DEMOS) $(DEMOS_OBSTACLES) $(DAGGER) --bc-coef 0.5 --no-curriculum \
 		--learning-rate 1e-4 --total-timesteps 120000 --eval-every 30 --eval-episodes 8 \
 		$(if $(wildcard $(RUN)/ckpt.pt),--resume,--init-from $(BC_DAGGER)/policy.pt)
