@@ -147,6 +147,7 @@ def test_a_killed_recording_resumes_where_it_stopped(tmp_path, dart_demos, monke
     with pytest.raises(KeyboardInterrupt):
         expert_module.main(ExpertArgs(**args))
     assert not record.exists() and len(list(tmp_path.glob("dart.parts/part_*.npz"))) == 1
+    (tmp_path / "dart.parts" / "part_000001.tmp.npz").write_bytes(b"killed while writing")
     with pytest.raises(SystemExit, match="seed='3' there, '4' now"):
         expert_module.main(ExpertArgs(**{**args, "seed": 4}))  # refused before any episode
     assert seeds == [3, 4]

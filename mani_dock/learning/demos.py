@@ -76,7 +76,8 @@ class EpisodeParts:
                 f"{self.dir} holds a recording made with other options ({diff}): rerun it with"
                 " those, or delete the folder to start afresh"
             )
-        for part in sorted(self.dir.glob("part_*.npz")):
+        parts = [p for p in self.dir.glob("part_*.npz") if not p.name.endswith(".tmp.npz")]
+        for part in sorted(parts):  # a part half-written when killed is only a .tmp file
             with np.load(part) as data:
                 if "actions" in data:  # a part of failed episodes only keeps no step
                     self._saved.append({k: data[k] for k in STEP_KEYS})
