@@ -59,6 +59,7 @@ class DockingExpert:
     lookahead = 0.35
     search_yaw_rate = 1.2  # rad/s, turning left on the spot while the pattern is out of view
     in_view = math.radians(25.0)  # pattern bearing that ends the search (the camera sees +-30)
+    replan_tolerance = 0.1  # m (rad / 3) off the final line that sends a replan back to driving
 
     def __init__(
         self,
@@ -126,7 +127,17 @@ class DockingExpert:
 
     def replan(self) -> None:
         """Plan the way to the staging point again from where the robot is now, after another
-        driver moved it (DAgger: the expert labels the states a learner visits)."""
+        driver moved it (DAgger: the expert labels the states a learner visits); a robot moved
+        off the last straight line (or turned away on it) goes back to driving (or aligning)."""
+        x, y, yaw = (float(v) for v in self.env.agent.base_pose_2d[0])
+        off_staging = math.hypot(x - self.staging[0], y - self.staging[1]) > self.replan_tolerance
+        if self.phase == "align" and off_staging:
+            self.phase = "drive"
+        elif self.phase == "approach":
+            if x < self.staging[0] - self.replan_tolerance or abs(y) > self.replan_tolerance:
+                self.phase = "drive"
+            elif abs(_wrap(self.env.docking_heading - yaw)) > 3 * self.replan_tolerance:
+                self.phase = "align"
         if self.phase == "drive":
             self._plan()
 

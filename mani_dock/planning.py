@@ -68,9 +68,14 @@ def fence_right_of(
     return fenced
 
 
-def astar(grid: OccupancyGrid, start_xy, goal_xy) -> list[np.ndarray] | None:
-    """Shortest 8-connected path of world points from start to goal, or None. A start or goal
-    inside an occupied cell is allowed (the robot may begin close to something)."""
+def astar(
+    grid: OccupancyGrid, start_xy, goal_xy, escape_cost: float = 20.0
+) -> list[np.ndarray] | None:
+    """Shortest 8-connected path of world points from start to goal, or None. A goal inside an
+    occupied cell is allowed; from a start inside the occupied region (the robot closer to
+    something than the inflation, as another driver may leave it) the path first gets out,
+    each occupied cell crossed costing `escape_cost` free ones, so it leaves by the nearest
+    side instead of through the obstacle; it never enters the region from free space."""
     start, goal = grid.to_cell(start_xy), grid.to_cell(goal_xy)
     rows, cols = grid.occupied.shape
     moves = [
@@ -101,7 +106,9 @@ def astar(grid: OccupancyGrid, start_xy, goal_xy) -> list[np.ndarray] | None:
             if not (0 <= nxt[0] < rows and 0 <= nxt[1] < cols):
                 continue
             if grid.occupied[nxt] and nxt != goal:
-                continue
+                if not grid.occupied[cell]:
+                    continue
+                step *= escape_cost  # still getting out of where the start was
             new_cost = cost + step
             if new_cost < best.get(nxt, math.inf):
                 best[nxt] = new_cost

@@ -26,3 +26,26 @@ def test_replanning_from_the_staging_cell_aims_at_the_staging_point(monkeypatch)
     monkeypatch.setattr(expert_module, "astar", lambda grid, start, goal: [staging.copy()])
     expert.replan()
     assert len(expert.path) == 1 and np.allclose(expert.path[0], staging)
+
+
+@pytest.mark.parametrize(
+    ("phase", "pose", "after"),
+    [
+        ("align", [1.0, 0.0, 0.5], "align"),  # at the staging point: go on aligning
+        ("align", [0.5, 0.4, 0.5], "drive"),  # moved away from it
+        ("approach", [1.2, 0.02, 0.05], "approach"),  # on the line, facing the station
+        ("approach", [1.2, 0.3, 0.0], "drive"),  # pushed off the line
+        ("approach", [0.7, 0.0, 0.0], "drive"),  # back behind the staging point
+        ("approach", [1.2, 0.0, 0.6], "align"),  # on the line, turned away
+    ],
+)
+def test_replanning_after_a_learner_drove_restores_the_phase(monkeypatch, phase, pose, after):
+    """DAgger: the expert labels states another driver left it in from where the robot is."""
+    staging = np.array([1.0, 0.0])
+    expert = DockingExpert.__new__(DockingExpert)
+    base = SimpleNamespace(base_pose_2d=torch.tensor([pose]))
+    expert.env = SimpleNamespace(agent=base, docking_heading=0.0)
+    expert.grids, expert.staging, expert.phase = [None], staging, phase
+    monkeypatch.setattr(expert_module, "astar", lambda grid, start, goal: [staging.copy()])
+    expert.replan()
+    assert expert.phase == after

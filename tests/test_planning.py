@@ -50,3 +50,17 @@ def test_fence_makes_the_path_pass_obstacles_on_their_left():
         fenced = fence_right_of(grid, [obstacle], heading, inflate=0.3)
         assert _side(astar(fenced, start, goal), obstacle, ahead) > 0
         assert not grid.occupied[grid.to_cell(obstacle - 1.0 * np.array([-ahead[1], ahead[0]]))]
+
+
+def test_a_start_too_close_to_an_obstacle_gets_out_by_the_near_side():
+    grid = OccupancyGrid.empty((-2.0, -2.0), (2.0, 2.0), resolution=0.05)
+    grid.add_box((0.0, 0.0), 0.0, (0.2, 0.2), inflate=0.5)
+    start = (0.45, 0.0)  # 0.25 m from the box's right face, deep in its inflation
+    assert astar(grid, start, (-1.5, 0.0), escape_cost=1e9) is not None  # out, then round
+    path = np.array(astar(grid, start, (-1.5, 0.0)))
+    inside = np.array([grid.occupied[grid.to_cell(p)] for p in path])
+    first_free = int(np.argmin(inside))
+    assert not inside[first_free:].any()  # once out it stays out
+    assert first_free <= 7  # the nearest way out (0.25 m), not the 0.9 m through the box
+    core = (np.abs(path[:, 0]) <= 0.2) & (np.abs(path[:, 1]) <= 0.2)
+    assert not core.any()
