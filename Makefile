@@ -1,7 +1,7 @@
 # Two entry points for a fresh machine: `make test` and `make train`. Both set up first.
 PY := .venv/bin/python
 
-.PHONY: setup test test-all lint train bench clean
+.PHONY: setup test test-all lint train dagger bench clean
 
 setup:
 	bash scripts/setup.sh
@@ -21,11 +21,10 @@ lint: setup
 # with the laser's memory of the last 3 s in the state: 300 obstacle-free and 375 with 2
 # obstacles (~35 min side by side); behaviour cloning into the paper's network, which also reads
 # the proximity of the laser and its memory within 1.5 m, with the steps that close drawn 4x as
-# often (~10 min: `models/bc_lm.pt`); a DAgger round in which the clone drives most of each
-# episode and BC again; then PPO on the shaped reward, with two obstacles, started from that
-# policy (its critic fitted alone for the first 10 iterations) with the BC loss kept (~1 h 10 min
-# on 2 cores), and the paper's evaluation of the clones and the PPO policy on
-# 100 tasks. Rerun after a kill: each finished step is kept; recordings, BC and PPO resume.
+# often (~10 min: `models/bc_lm.pt`); then PPO on the shaped reward, with two obstacles, started
+# from that policy (its critic fitted alone for the first 10 iterations) with the BC loss kept
+# (~1 h 10 min on 2 cores), and the paper's evaluation of the clone and the PPO policy on 100
+# tasks. Rerun after a kill: each finished step is kept; recordings, BC and PPO resume.
 DEMOS := data/demos/lm_free.npz
 DEMOS_OBSTACLES := data/demos/lm_obstacles2.npz data/demos/lm_obstacles2_b.npz
 RECORD := $(PY) -m mani_dock.expert --action-noise 0.3 --control-mode pd_base_vel_tilt_pos \
@@ -53,9 +52,10 @@ $(BC)/done: $(DEMOS) $(DEMOS_OBSTACLES)
 		--out results/eval/make_train_bc
 	touch $@
 
-# DAgger: the cloned policy drives the first 0-200 steps of 300 two-obstacle and 150
+# DAgger (`make dagger`, not in `make train`: measured worse than the BC it starts from, see the
+# README): the cloned policy drives the first 0-200 steps of 300 two-obstacle and 150
 # obstacle-free episodes (most of one), the expert labels every state it visits and then takes
-# over (~25 min side by side); BC again on everything
+# over (~30 min side by side); BC again on everything
 data/demos/lm_dagger_obstacles2.npz: $(BC)/done
 	$(RECORD) --rollout $(BC)/policy.pt --rollout-steps 200 --episodes 150 --obstacles 2 \
 		--seed 87000 --record $@
@@ -74,12 +74,14 @@ $(BC_DAGGER)/done: $(DEMOS) $(DEMOS_OBSTACLES) $(DAGGER)
 		--out results/eval/make_train_bc_dagger
 	touch $@
 
-train: setup $(BC_DAGGER)/done
+dagger: setup $(BC_DAGGER)/done
+
+train: setup $(BC)/done
 	$(PY) -m mani_dock.ppo --exp-name $(notdir $(RUN)) --detection-memory --laser-memory \
 		--near-range-m 1.5 --obstacles 2 --critic-warmup-iters 10 \
-		--bc-demos $(DEMOS) $(DEMOS_OBSTACLES) $(DAGGER) --bc-coef 0.5 --no-curriculum \
+		--bc-demos $(DEMOS) $(DEMOS_OBSTACLES) --bc-coef 0.5 --no-curriculum \
 		--learning-rate 1e-4 --total-timesteps 120000 --eval-every 30 --eval-episodes 8 \
-		$(if $(wildcard $(RUN)/ckpt.pt),--resume,--init-from $(BC_DAGGER)/policy.pt)
+		$(if $(wildcard $(RUN)/ckpt.pt),--resume,--init-from $(BC)/policy.pt)
 	$(PY) -m mani_dock.evaluate --checkpoint $(RUN)/policy.pt --episodes 100 --seed 100000 \
 		--out results/eval/make_train
 
