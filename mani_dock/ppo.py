@@ -387,37 +387,36 @@ def main(args: Args) -> dict:
             order = torch.randperm(batch, device=device)
             for start in range(0, batch, mb):
                 idx = order[start : start + mb]
+                minibatch = {"rgb": b_rgb[idx], "state": b_state[idx]}
                 if warmup:
-                    newvalue = agent.value(
-                        {"rgb": b_rgb[idx], "state": b_state[idx]}, detach_features=True
+                    newvalue = agent.value(minibatch, detach_features=True)
+                else:
+                    _, newlogp, entropy, newvalue = agent.act(
+                        minibatch, b_actions[idx].long() if args.discrete else b_actions[idx]
                     )
-                    v_loss = 0.5 * ((newvalue - b_returns[idx]) ** 2).mean()
-                    optimizer.zero_grad()
-                    (args.vf_coef * v_loss).backward()
-                    optimizer.step()
-                    continue
-                _, newlogp, entropy, newvalue = agent.act(
-                    {"rgb": b_rgb[idx], "state": b_state[idx]},
-                    b_actions[idx].long() if args.discrete else b_actions[idx],
-                )
-                logratio = newlogp - b_logprobs[idx]
-                ratio = logratio.exp()
-                with torch.no_grad():
-                    approx_kl = ((ratio - 1) - logratio).mean()
-                    clipfracs.append(((ratio - 1.0).abs() > args.clip_coef).float().mean().item())
-                adv = b_adv[idx]
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-                pg_loss = torch.max(
-                    -adv * ratio, -adv * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)
-                ).mean()
                 v_loss = 0.5 * ((newvalue - b_returns[idx]) ** 2).mean()
-                loss = pg_loss - args.ent_coef * entropy.mean() + args.vf_coef * v_loss
-                if demos is not None:
-                    d = torch.randint(len(demos["actions"]), (mb,), device=device)
-                    bc_loss = agent.bc_loss(
-                        {"rgb": demos["rgb"][d], "state": demos["state"][d]}, demos["actions"][d]
-                    )
-                    loss = loss + bc_weight * bc_loss
+                loss = args.vf_coef * v_loss
+                if not warmup:
+                    logratio = newlogp - b_logprobs[idx]
+                    ratio = logratio.exp()
+                    with torch.no_grad():
+                        approx_kl = ((ratio - 1) - logratio).mean()
+                        clipfracs.append(
+                            ((ratio - 1.0).abs() > args.clip_coef).float().mean().item()
+                        )
+                    adv = b_adv[idx]
+                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                    pg_loss = torch.max(
+                        -adv * ratio, -adv * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)
+                    ).mean()
+                    loss = loss + pg_loss - args.ent_coef * entropy.mean()
+                    if demos is not None:
+                        d = torch.randint(len(demos["actions"]), (mb,), device=device)
+                        bc_loss = agent.bc_loss(
+                            {"rgb": demos["rgb"][d], "state": demos["state"][d]},
+                            demos["actions"][d],
+                        )
+                        loss = loss + bc_weight * bc_loss
                 optimizer.zero_grad()
                 loss.backward()
                 nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)

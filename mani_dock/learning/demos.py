@@ -94,8 +94,6 @@ class EpisodeParts:
             self._write_part()
 
     def _write_part(self) -> None:
-        if not self._new_results:
-            return
         self.dir.mkdir(parents=True, exist_ok=True)
         manifest = self.dir / "options.json"
         if not manifest.is_file():
