@@ -1,7 +1,7 @@
 # Two entry points for a fresh machine: `make test` and `make train`. Both set up first.
 PY := .venv/bin/python
 
-.PHONY: setup test test-all lint train dagger bench clean
+.PHONY: setup test test-all lint train dagger baselines bench clean
 
 setup:
 	bash scripts/setup.sh
@@ -84,6 +84,22 @@ train: setup $(BC)/done
 		$(if $(wildcard $(RUN)/ckpt.pt),--resume,--init-from $(BC)/policy.pt)
 	$(PY) -m mani_dock.evaluate --checkpoint $(RUN)/policy.pt --episodes 100 --seed 100000 \
 		--out results/eval/make_train
+
+# The paper's two baselines on the sparse reward, with the same network, obstacles and PPO budget
+# as `make train`'s PPO step, from random weights: plain PPO, and PPO with the BC loss on the
+# same demonstrations (~1 h each on 2 cores); then Fig. 5 of the three runs
+SPARSE := --reward sparse --detection-memory --laser-memory --near-range-m 1.5 --obstacles 2 \
+	--no-curriculum --total-timesteps 120000 --eval-every 30 --eval-episodes 8
+
+baselines: setup $(DEMOS) $(DEMOS_OBSTACLES)
+	$(PY) -m mani_dock.ppo --exp-name ppo_sparse_lm $(SPARSE) \
+		$(if $(wildcard runs/ppo_sparse_lm/ckpt.pt),--resume,)
+	$(PY) -m mani_dock.ppo --exp-name ppo_bc_lm $(SPARSE) \
+		--bc-demos $(DEMOS) $(DEMOS_OBSTACLES) --bc-coef 0.5 \
+		$(if $(wildcard runs/ppo_bc_lm/ckpt.pt),--resume,)
+	$(PY) -m mani_dock.plot runs/ppo_sparse_lm runs/ppo_bc_lm $(RUN) \
+		--labels "PPO (sparse)" "PPO + BC (sparse)" "BC, then PPO + BC (shaped)" \
+		--out results/fig5_lm.png > results/fig5_lm.json
 
 bench: setup
 	$(PY) scripts/bench_env.py

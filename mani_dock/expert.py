@@ -14,6 +14,8 @@ With `--action-noise` the robot executes a perturbed action while the clean one 
 errors a cloned policy makes, instead of only the expert's own narrow path. With
 `--blind-search` it finds an out-of-view station as a mapless policy must (always turning left),
 and `--detection-memory` records the memory that lets a policy tell searching from driving on.
+With `--smooth-dock` the final approach starts anywhere in a funnel in front of the station and
+steers onto its centre line while driving in: an action that varies smoothly with the pose.
 With `--detector model` the recorded state holds the fine-tuned detector's detections instead of
 the oracle's, so a clone learns to act on what it will see with the detector in the loop.
 A killed recording, rerun with the same options, goes on from its last saved episodes.
@@ -60,6 +62,11 @@ class DockingExpert:
     search_yaw_rate = 1.2  # rad/s, turning left on the spot while the pattern is out of view
     in_view = math.radians(25.0)  # pattern bearing that ends the search (the camera sees +-30)
     replan_tolerance = 0.1  # m (rad / 3) off the final line that sends a replan back to driving
+    # smooth_dock: the final approach starts anywhere in a funnel in front of the docked pose
+    funnel_depth = 1.2  # m in front of the docked pose
+    funnel_width = (0.1, 0.35)  # half-width at the docked pose (m), and its growth per m ahead
+    funnel_heading = 1.0  # rad, at most, between the robot's and the docking heading
+    funnel_exit = 1.3  # the funnel grown by this much before a robot in it counts as out
 
     def __init__(
         self,
@@ -67,6 +74,7 @@ class DockingExpert:
         blind_search: bool = False,
         detour_left: bool = False,
         clearance: float | None = None,
+        smooth_dock: bool = False,
     ):
         if env.num_envs != 1:
             raise ValueError("the expert drives one env at a time (num_envs=1)")
@@ -75,6 +83,7 @@ class DockingExpert:
             self.clearance = clearance
         self.blind_search = blind_search
         self.detour_left = detour_left
+        self.smooth_dock = smooth_dock
         self.path: list[np.ndarray] = []
         self.phase = "drive"
 
@@ -130,6 +139,12 @@ class DockingExpert:
         driver moved it (DAgger: the expert labels the states a learner visits); a robot moved
         off the last straight line (or turned away on it) goes back to driving (or aligning)."""
         x, y, yaw = (float(v) for v in self.env.agent.base_pose_2d[0])
+        if self.smooth_dock and self.phase != "search":
+            # the funnel's steering is a function of the pose alone: no phase to restore
+            self.phase = "approach" if self.in_funnel(x, y, yaw) else "drive"
+            if self.phase == "drive":
+                self._plan()
+            return
         off_staging = math.hypot(x - self.staging[0], y - self.staging[1]) > self.replan_tolerance
         if self.phase == "align" and off_staging:
             self.phase = "drive"
@@ -140,6 +155,21 @@ class DockingExpert:
                 self.phase = "align"
         if self.phase == "drive":
             self._plan()
+
+    def in_funnel(self, x: float, y: float, yaw: float, grow: float = 1.0) -> bool:
+        """Whether the robot is in front of the docked pose, near its centre line, facing the
+        station and with a free line to it: where `smooth_dock` steers straight in (`grow`
+        widens the funnel, for leaving it)."""
+        ahead = float(self.env.docked_base_xy[0]) - x
+        half_width = grow * (self.funnel_width[0] + self.funnel_width[1] * ahead)
+        if not (ahead < grow * self.funnel_depth and abs(y) < half_width):
+            return False
+        if abs(_wrap(self.env.docking_heading - yaw)) > grow * self.funnel_heading:
+            return False
+        # the last 0.35 m lie within the station's inflated margin in the grid (and the env keeps
+        # the lane in front of the station free): the line is checked up to there
+        lane_end = (float(self.env.docked_base_xy[0]) - 0.35, 0.0)
+        return ahead < 0.35 or self.grids[-1].segment_free((x, y), lane_end)
 
     def _pattern_in_view(self) -> bool:
         x, y, yaw = (float(v) for v in self.env.agent.base_pose_2d[0])
@@ -173,6 +203,8 @@ class DockingExpert:
                 self.phase = "drive"
                 return self._act()
             return np.array([0.0, self.search_yaw_rate, d_tilt], np.float32)
+        if self.phase == "drive" and self.smooth_dock and self.in_funnel(x, y, yaw):
+            self.phase = "approach"
         if self.phase == "drive":
             # drop waypoints already reached, aim at the first one beyond the lookahead
             while (
@@ -195,7 +227,7 @@ class DockingExpert:
             )
         if self.phase == "align":
             err = _wrap(self.env.docking_heading - yaw)
-            if abs(err) < 0.03:
+            if abs(err) < 0.03 or (self.smooth_dock and self.in_funnel(x, y, yaw)):
                 self.phase = "approach"
                 return self._act()
             return np.array(
@@ -203,12 +235,17 @@ class DockingExpert:
                 np.float32,
             )
         # approach: steer onto the station's centre line y = 0 while driving in
+        if self.smooth_dock and not self.in_funnel(x, y, yaw, self.funnel_exit):
+            self.phase = "drive"
+            self._plan()
+            return self._act()
         distance_left = float(self.env.docked_base_xy[0]) - x
         heading_wanted = math.atan(-2.5 * y)
-        omega = np.clip(
-            3.0 * _wrap(heading_wanted - yaw), -Giraff.max_yaw_rate, Giraff.max_yaw_rate
-        )
+        err = _wrap(heading_wanted - yaw)
+        omega = np.clip(3.0 * err, -Giraff.max_yaw_rate, Giraff.max_yaw_rate)
         v = self.approach_speed if distance_left > 0.15 else 0.1
+        if self.smooth_dock:  # turn more, drive less, while far off the heading wanted
+            v *= max(math.cos(err), 0.0) ** 2
         return np.array([v, omega, d_tilt], np.float32)
 
 
@@ -248,6 +285,9 @@ class Args:
     clearance: float = DockingExpert.clearance
     """m the expert's plans keep between the base and anything: more leaves a clone room for
     its errors"""
+    smooth_dock: bool = False
+    """steer in from anywhere in a funnel in front of the station (a function of the pose a
+    camera sees) instead of stopping at a staging point to within 5 cm and turning on the spot"""
     rollout: Path | None = None
     """a policy checkpoint (BC or PPO) that drives the first steps of each recorded episode
     while the expert labels every state, then hands over to the expert (DAgger, Ross et al.
@@ -441,6 +481,7 @@ def main(args: Args) -> dict:
         blind_search=args.blind_search,
         detour_left=args.detour_left,
         clearance=args.clearance,
+        smooth_dock=args.smooth_dock,
     )
     if learner is not None:
         learner.reset(env)  # builds its network for this env, refusing other observations
@@ -484,6 +525,7 @@ def main(args: Args) -> dict:
                 lidar_pooling=args.lidar_pooling,
                 laser_memory=args.laser_memory,
                 clearance=args.clearance,
+                smooth_dock=args.smooth_dock,
                 detector=args.detector,
             )
         )

@@ -40,6 +40,13 @@ class OccupancyGrid:
             [self.origin[0] + cell[1] * self.resolution, self.origin[1] + cell[0] * self.resolution]
         )
 
+    def segment_free(self, a_xy, b_xy) -> bool:
+        """Whether every cell the straight segment from a to b crosses is free (sampled at
+        half the resolution)."""
+        a, b = np.asarray(a_xy, float), np.asarray(b_xy, float)
+        n = max(2, int(math.ceil(np.linalg.norm(b - a) / (self.resolution / 2))) + 1)
+        return not any(self.occupied[self.to_cell(a + t * (b - a))] for t in np.linspace(0, 1, n))
+
     def add_box(self, centre, yaw: float, half_size, inflate: float) -> None:
         """Mark an oriented rectangle, grown by `inflate` (a rounded Minkowski sum)."""
         gx, gy = self.cell_centres()

@@ -1,5 +1,6 @@
 """The paper's Fig. 5 from TensorBoard logs: average score and episode length of the training
-episodes completed in each window of 10k environment steps, one line per run.
+episodes completed in each window of 10k environment steps, one line per run, and beside them
+the share of those episodes that docked (a sparse and a shaped score are not on one scale).
 
     python -m mani_dock.plot runs/ppo_sparse runs/ppo_bc runs/ppo_shaped --out results/fig5.png
 
@@ -18,7 +19,7 @@ import tyro
 
 from mani_dock.learning.evaluation import save_figure
 
-SCORE_TAG, LENGTH_TAG = "train/return", "train/episode_len"
+SCORE_TAG, LENGTH_TAG, DOCKED_TAG = "train/return", "train/episode_len", "train/success_once"
 
 
 def read_scalars(run: Path, tag: str) -> tuple[np.ndarray, np.ndarray]:
@@ -76,8 +77,13 @@ def main(args: Args) -> dict:
     for run, label in zip(args.runs, labels, strict=True):
         score = window_means(*read_scalars(run, SCORE_TAG), args.window)
         length = window_means(*read_scalars(run, LENGTH_TAG), args.window)
+        docked = window_means(*read_scalars(run, DOCKED_TAG), args.window)
         curves[label] = dict(
-            steps=score[0].tolist(), score=score[1].tolist(), episode_len=length[1].tolist()
+            steps=score[0].tolist(),
+            score=score[1].tolist(),
+            episode_len=length[1].tolist(),
+            docked_steps=docked[0].tolist(),
+            docked=docked[1].tolist(),
         )
 
     import matplotlib
@@ -85,14 +91,17 @@ def main(args: Args) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4))
+    fig, (left, middle, right) = plt.subplots(1, 3, figsize=(16, 4))
     for label, c in curves.items():
         left.plot(np.asarray(c["steps"]) / 1000, c["score"], marker=".", label=label)
+        middle.plot(np.asarray(c["docked_steps"]) / 1000, c["docked"], marker=".", label=label)
         right.plot(np.asarray(c["steps"]) / 1000, c["episode_len"], marker=".", label=label)
     left.set(xlabel="environment steps (k)", ylabel="average episode score", title="Score")
+    middle.set(xlabel="environment steps (k)", ylabel="episodes docked", title="Docked")
+    middle.set_ylim(-0.02, 1.02)
     right.set(xlabel="environment steps (k)", ylabel="average episode length (steps)")
     right.set_title("Episode length")
-    for ax in (left, right):
+    for ax in (left, middle, right):
         ax.grid(alpha=0.3)
         ax.legend()
     save_figure(fig, args.out)

@@ -130,12 +130,13 @@ def load_init_weights(model: torch.nn.Module, path: Path, arch: str) -> None:
     print(f"init: {len(fits)} of {len(own)} tensors from {path}", flush=True)
 
 
-def resolve_backbone_weights(spec: str, arch: str):
+def resolve_backbone_weights(spec: str, arch: str, init_from: Path | None = None):
     """The backbone weights to build with, saying in one line what happens."""
     from torchvision.models import MobileNet_V3_Large_Weights
 
+    start = f"the weights come from {init_from}" if init_from else "training from scratch"
     if spec == "none":
-        print("backbone: no pretrained weights requested; training from scratch", flush=True)
+        print(f"backbone: no pretrained weights requested; {start}", flush=True)
         return None, None
     if spec == "imagenet":
         weights = MobileNet_V3_Large_Weights.IMAGENET1K_V1
@@ -144,7 +145,7 @@ def resolve_backbone_weights(spec: str, arch: str):
         except Exception as e:  # offline, no cache
             print(
                 f"backbone: ImageNet weights unavailable ({type(e).__name__}: {str(e)[:80]}); "
-                "training from scratch",
+                + start,
                 flush=True,
             )
             return None, None
@@ -237,7 +238,9 @@ def main(args: Args) -> dict:
         weights, weights_path = None, None  # the checkpoint has every weight
         print(f"resuming {args.out} at epoch {state['epoch']}", flush=True)
     else:
-        weights, weights_path = resolve_backbone_weights(args.backbone_weights, args.arch)
+        weights, weights_path = resolve_backbone_weights(
+            args.backbone_weights, args.arch, args.init_from
+        )
     model = build_model(args.arch, model_kwargs(args), weights_backbone=weights)
     if weights_path is not None:
         load_backbone_file(model, weights_path)

@@ -151,7 +151,8 @@ def test_anchor_scales_and_init_from(tiny_dataset, two_epoch_run, tmp_path, caps
         init_from=two_epoch_run / "best.pt",
         lr=1e-12,  # so the copied weights barely move
     )
-    assert "init: " in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "init: " in printed and "from scratch" not in printed
     model, info = load_checkpoint(out / "final.pt")
     assert model.anchor_generator.scales == list(scales)  # rebuilt with the run's anchors
     # the weights (not BatchNorm's running statistics, which training updates at any lr)

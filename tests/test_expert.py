@@ -8,9 +8,13 @@ from mani_dock import expert as expert_module
 from mani_dock.expert import Args, DockingExpert, main
 
 
-@pytest.mark.parametrize("detour_left", [False, True])
-def test_expert_docks_around_obstacles(capsys, detour_left):
-    summary = main(Args(episodes=3, obstacles=1, seed=0, detour_left=detour_left))
+@pytest.mark.parametrize(
+    ("detour_left", "smooth_dock"), [(False, False), (True, False), (True, True)]
+)
+def test_expert_docks_around_obstacles(capsys, detour_left, smooth_dock):
+    summary = main(
+        Args(episodes=3, obstacles=1, seed=0, detour_left=detour_left, smooth_dock=smooth_dock)
+    )
     assert summary["episodes"] == 3
     assert summary["success_rate"] == 1.0 and summary["collision_rate"] == 0.0
     assert 3.0 < summary["mean_time_s"] < 100.0
@@ -49,3 +53,42 @@ def test_replanning_after_a_learner_drove_restores_the_phase(monkeypatch, phase,
     monkeypatch.setattr(expert_module, "astar", lambda grid, start, goal: [staging.copy()])
     expert.replan()
     assert expert.phase == after
+
+
+def _funnel_expert(pose, phase="drive"):
+    """A smooth-dock expert on a stub env: docked at x = 0 facing +x, nothing in the way."""
+    from mani_dock.planning import OccupancyGrid
+
+    expert = DockingExpert.__new__(DockingExpert)
+    base = SimpleNamespace(base_pose_2d=torch.tensor([pose]))
+    expert.env = SimpleNamespace(
+        agent=base, docking_heading=0.0, docked_base_xy=torch.tensor([0.0, 0.0])
+    )
+    expert.grids = [OccupancyGrid.empty((-3.0, -2.0), (1.0, 2.0))]
+    expert.staging, expert.phase, expert.smooth_dock = np.array([-0.8, 0.0]), phase, True
+    return expert
+
+
+@pytest.mark.parametrize(
+    ("pose", "inside"),
+    [
+        ([-0.8, 0.0, 0.0], True),  # the staging point
+        ([-1.0, 0.35, -0.8], True),  # off the line, turning in: no need to stop
+        ([-0.05, 0.02, 0.05], True),  # touching the station
+        ([-1.5, 0.0, 0.0], False),  # too far
+        ([-0.5, 0.5, 0.0], False),  # too far to the side for that distance
+        ([-0.8, 0.0, 1.3], False),  # facing away
+    ],
+)
+def test_the_docking_funnel(pose, inside):
+    expert = _funnel_expert(pose)
+    assert expert.in_funnel(*pose) is inside
+    expert.replan()  # DAgger: the phase follows from the pose alone
+    assert expert.phase == ("approach" if inside else "drive")
+
+
+def test_the_funnel_needs_a_free_line_to_the_station():
+    expert = _funnel_expert([-1.0, 0.3, 0.0])
+    assert expert.in_funnel(-1.0, 0.3, 0.0)
+    expert.grids[-1].add_box((-0.6, 0.15), 0.0, (0.05, 0.05), inflate=0.0)
+    assert not expert.in_funnel(-1.0, 0.3, 0.0)

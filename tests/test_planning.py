@@ -64,3 +64,11 @@ def test_a_start_too_close_to_an_obstacle_gets_out_by_the_near_side():
     assert first_free <= 7  # the nearest way out (0.25 m), not the 0.9 m through the box
     core = (np.abs(path[:, 0]) <= 0.2) & (np.abs(path[:, 1]) <= 0.2)
     assert not core.any()
+
+
+def test_segment_free_sees_a_thin_box_across_the_line():
+    grid = OccupancyGrid.empty((-2.0, -2.0), (2.0, 2.0), resolution=0.05)
+    grid.add_box((0.0, 0.0), 0.0, (0.01, 0.5), inflate=0.0)  # one cell thick
+    assert not grid.segment_free((-1.0, 0.0), (1.0, 0.0))
+    assert not grid.segment_free((-1.0, -0.3), (1.0, 0.3))  # crossing it at a slant
+    assert grid.segment_free((-1.0, 0.8), (1.0, 0.8))  # passing beyond its end
