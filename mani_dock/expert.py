@@ -156,10 +156,12 @@ class DockingExpert:
         if self.phase == "drive":
             self._plan()
 
-    def in_funnel(self, x: float, y: float, yaw: float, grow: float = 1.0) -> bool:
+    def in_funnel(
+        self, x: float, y: float, yaw: float, grow: float = 1.0, free_line: bool = True
+    ) -> bool:
         """Whether the robot is in front of the docked pose, near its centre line, facing the
-        station and with a free line to it: where `smooth_dock` steers straight in (`grow`
-        widens the funnel, for leaving it)."""
+        station and (`free_line`) with a free line to it in the planner's grid: where
+        `smooth_dock` steers straight in (`grow` widens the funnel, for leaving it)."""
         ahead = float(self.env.docked_base_xy[0]) - x
         half_width = grow * (self.funnel_width[0] + self.funnel_width[1] * ahead)
         if not (ahead < grow * self.funnel_depth and abs(y) < half_width):
@@ -169,7 +171,7 @@ class DockingExpert:
         # the last 0.35 m lie within the station's inflated margin in the grid (and the env keeps
         # the lane in front of the station free): the line is checked up to there
         lane_end = (float(self.env.docked_base_xy[0]) - 0.35, 0.0)
-        return ahead < 0.35 or self.grids[-1].segment_free((x, y), lane_end)
+        return not free_line or ahead < 0.35 or self.grids[-1].segment_free((x, y), lane_end)
 
     def _pattern_in_view(self) -> bool:
         x, y, yaw = (float(v) for v in self.env.agent.base_pose_2d[0])
@@ -227,7 +229,8 @@ class DockingExpert:
             )
         if self.phase == "align":
             err = _wrap(self.env.docking_heading - yaw)
-            if abs(err) < 0.03 or (self.smooth_dock and self.in_funnel(x, y, yaw)):
+            # at the staging point the way in is free (the grid's margins may cover it)
+            if abs(err) < 0.03 or (self.smooth_dock and self.in_funnel(x, y, yaw, free_line=False)):
                 self.phase = "approach"
                 return self._act()
             return np.array(
@@ -235,7 +238,8 @@ class DockingExpert:
                 np.float32,
             )
         # approach: steer onto the station's centre line y = 0 while driving in
-        if self.smooth_dock and not self.in_funnel(x, y, yaw, self.funnel_exit):
+        # leaving asks only the grown funnel: a line entered free stays free
+        if self.smooth_dock and not self.in_funnel(x, y, yaw, self.funnel_exit, free_line=False):
             self.phase = "drive"
             self._plan()
             return self._act()

@@ -92,3 +92,15 @@ def test_the_funnel_needs_a_free_line_to_the_station():
     assert expert.in_funnel(-1.0, 0.3, 0.0)
     expert.grids[-1].add_box((-0.6, 0.15), 0.0, (0.05, 0.05), inflate=0.0)
     assert not expert.in_funnel(-1.0, 0.3, 0.0)
+
+
+def test_a_blocked_looking_line_at_the_staging_point_still_docks_in():
+    """The grid's margins may cover the way in from the staging point (the env keeps the lane
+    free): aligned there, the smooth expert drives in instead of replanning in a loop."""
+    expert = _funnel_expert([-0.8, 0.0, 0.0], phase="align")
+    expert.grids[-1].add_box((-0.5, 0.0), 0.0, (0.05, 0.05), inflate=0.0)
+    expert.env.agent.head_tilt = torch.tensor([0.3])
+    expert.env.station_spec = SimpleNamespace(pattern_x=0.3)
+    expert.env.pattern_spec = SimpleNamespace(centre_height=0.5)
+    action = expert._act()
+    assert expert.phase == "approach" and action[0] > 0
