@@ -17,32 +17,33 @@ lint: setup
 	$(PY) -m ruff check mani_dock tests scripts
 
 # The main job: noisy-expert demonstrations (DART), where the expert searches for an out-of-view
-# station, passes obstacles on their left as a mapless policy can and keeps 0.15 m from them,
-# with the laser's memory of the last 3 s in the state: 300 obstacle-free and 375 with 2
-# obstacles (~35 min side by side); behaviour cloning into the paper's network, which also reads
-# the proximity of the laser and its memory within 1.5 m, with the steps that close drawn 4x as
-# often (~10 min: `models/bc_lm.pt`); then PPO on the shaped reward, with two obstacles, started
-# from that policy (its critic fitted alone for the first 10 iterations) with the BC loss kept
-# (~1 h 10 min on 2 cores), and the paper's evaluation of the clone and the PPO policy on 100
-# tasks. Rerun after a kill: each finished step is kept; recordings, BC and PPO resume.
-DEMOS := data/demos/lm_free.npz
-DEMOS_OBSTACLES := data/demos/lm_obstacles2.npz data/demos/lm_obstacles2_b.npz
+# station, passes obstacles on their left as a mapless policy can and keeps 0.15 m from them, and
+# steers in from anywhere in a funnel in front of the station, with the laser's memory of the
+# last 3 s in the state: 300 obstacle-free and 375 with 2 obstacles (~35 min side by side);
+# behaviour cloning into the paper's network, which also reads the proximity of the laser and its
+# memory within 1.5 m, with the steps that close drawn 4x as often (~15 min: `models/bc_sd.pt`);
+# then PPO on the shaped reward, with two obstacles and a crash costing as much as a docking
+# gives, started from that policy (its critic fitted alone for the first 10 iterations) with the
+# BC loss kept (~1 h on 2 cores), and the paper's evaluation of the clone and the PPO policy on
+# 100 tasks. Rerun after a kill: each finished step is kept; recordings, BC and PPO resume.
+DEMOS := data/demos/sd_free.npz
+DEMOS_OBSTACLES := data/demos/sd_obstacles2.npz data/demos/sd_obstacles2_b.npz
 RECORD := $(PY) -m mani_dock.expert --action-noise 0.3 --control-mode pd_base_vel_tilt_pos \
-	--blind-search --detour-left --detection-memory --laser-memory --clearance 0.15
-BC := runs/bc_lm
-DAGGER := data/demos/lm_dagger_obstacles2.npz data/demos/lm_dagger_obstacles2_b.npz \
-	data/demos/lm_dagger_free.npz
-BC_DAGGER := runs/bc_lm_dagger
+	--blind-search --detour-left --detection-memory --laser-memory --clearance 0.15 --smooth-dock
+BC := runs/bc_sd
+DAGGER := data/demos/sd_dagger_obstacles2.npz data/demos/sd_dagger_obstacles2_b.npz \
+	data/demos/sd_dagger_free.npz
+BC_DAGGER := runs/bc_sd_dagger
 NEAR := --near-range-m 1.5 --near-weight 3
-RUN := runs/ppo_shaped_lm
+RUN := runs/ppo_shaped_sd
 
-data/demos/lm_free.npz: | setup
+data/demos/sd_free.npz: | setup
 	$(RECORD) --episodes 300 --seed 60000 --record $@
 
-data/demos/lm_obstacles2.npz: | setup
+data/demos/sd_obstacles2.npz: | setup
 	$(RECORD) --episodes 150 --obstacles 2 --seed 70000 --record $@
 
-data/demos/lm_obstacles2_b.npz: | setup
+data/demos/sd_obstacles2_b.npz: | setup
 	$(RECORD) --episodes 225 --obstacles 2 --seed 71000 --record $@
 
 $(BC)/done: $(DEMOS) $(DEMOS_OBSTACLES)
@@ -56,15 +57,15 @@ $(BC)/done: $(DEMOS) $(DEMOS_OBSTACLES)
 # README): the cloned policy drives the first 0-200 steps of 300 two-obstacle and 150
 # obstacle-free episodes (most of one), the expert labels every state it visits and then takes
 # over (~30 min side by side); BC again on everything
-data/demos/lm_dagger_obstacles2.npz: $(BC)/done
+data/demos/sd_dagger_obstacles2.npz: $(BC)/done
 	$(RECORD) --rollout $(BC)/policy.pt --rollout-steps 200 --episodes 150 --obstacles 2 \
 		--seed 87000 --record $@
 
-data/demos/lm_dagger_obstacles2_b.npz: $(BC)/done
+data/demos/sd_dagger_obstacles2_b.npz: $(BC)/done
 	$(RECORD) --rollout $(BC)/policy.pt --rollout-steps 200 --episodes 150 --obstacles 2 \
 		--seed 88000 --record $@
 
-data/demos/lm_dagger_free.npz: $(BC)/done
+data/demos/sd_dagger_free.npz: $(BC)/done
 	$(RECORD) --rollout $(BC)/policy.pt --rollout-steps 200 --episodes 150 --seed 89000 --record $@
 
 $(BC_DAGGER)/done: $(DEMOS) $(DEMOS_OBSTACLES) $(DAGGER)
@@ -78,7 +79,7 @@ dagger: setup $(BC_DAGGER)/done
 
 train: setup $(BC)/done
 	$(PY) -m mani_dock.ppo --exp-name $(notdir $(RUN)) --detection-memory --laser-memory \
-		--near-range-m 1.5 --obstacles 2 --critic-warmup-iters 10 \
+		--near-range-m 1.5 --obstacles 2 --critic-warmup-iters 10 --collision-penalty 1.0 \
 		--bc-demos $(DEMOS) $(DEMOS_OBSTACLES) --bc-coef 0.5 --no-curriculum \
 		--learning-rate 1e-4 --total-timesteps 120000 --eval-every 30 --eval-episodes 8 \
 		$(if $(wildcard $(RUN)/ckpt.pt),--resume,--init-from $(BC)/policy.pt)
@@ -94,12 +95,12 @@ SPARSE := --reward sparse --detection-memory --laser-memory --near-range-m 1.5 -
 baselines: setup $(DEMOS) $(DEMOS_OBSTACLES)
 	$(PY) -m mani_dock.ppo --exp-name ppo_sparse_lm $(SPARSE) \
 		$(if $(wildcard runs/ppo_sparse_lm/ckpt.pt),--resume,)
-	$(PY) -m mani_dock.ppo --exp-name ppo_bc_lm $(SPARSE) \
+	$(PY) -m mani_dock.ppo --exp-name ppo_bc_sd $(SPARSE) \
 		--bc-demos $(DEMOS) $(DEMOS_OBSTACLES) --bc-coef 0.5 \
-		$(if $(wildcard runs/ppo_bc_lm/ckpt.pt),--resume,)
-	$(PY) -m mani_dock.plot runs/ppo_sparse_lm runs/ppo_bc_lm $(RUN) \
+		$(if $(wildcard runs/ppo_bc_sd/ckpt.pt),--resume,)
+	$(PY) -m mani_dock.plot runs/ppo_sparse_lm runs/ppo_bc_sd $(RUN) \
 		--labels "PPO (sparse)" "PPO + BC (sparse)" "BC, then PPO + BC (shaped)" \
-		--out results/fig5_lm.png > results/fig5_lm.json
+		--out results/fig5_sd.png > results/fig5_sd.json
 
 bench: setup
 	$(PY) scripts/bench_env.py
