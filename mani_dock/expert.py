@@ -62,7 +62,7 @@ class DockingExpert:
     search_yaw_rate = 1.2  # rad/s, turning left on the spot while the pattern is out of view
     in_view = math.radians(25.0)  # pattern bearing that ends the search (the camera sees +-30)
     replan_tolerance = 0.1  # m (rad / 3) off the final line that sends a replan back to driving
-    # smooth_dock: the final approach starts anywhere in a funnel in front of the docked pose
+    smooth_dock = False  # the final approach from anywhere in a funnel in front of the docked pose
     funnel_depth = 1.2  # m in front of the docked pose
     funnel_width = (0.1, 0.35)  # half-width at the docked pose (m), and its growth per m ahead
     funnel_heading = 1.0  # rad, at most, between the robot's and the docking heading

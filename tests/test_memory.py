@@ -140,8 +140,8 @@ def test_lidar_pooling_of_demos_and_shipped_policies_is_kept(tmp_path, ppo_args)
     with pytest.raises(SystemExit, match="lidar_pooling"):
         load_demos([old, new])
     root = Path(__file__).resolve().parents[1] / "models"
-    for name in ("ppo_shaped.pt", "bc_memory.pt"):
-        assert PPOPolicy(root / name).lidar_pooling == "interpolate"
+    assert PPOPolicy(root / "bc_memory.pt").lidar_pooling == "interpolate"  # an older one
+    assert PPOPolicy(root / "ppo_shaped.pt").lidar_pooling == "min"  # today's
 
 
 def test_a_set_of_demo_files_is_saved_as_one_string():
