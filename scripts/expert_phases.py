@@ -19,7 +19,7 @@ import numpy as np
 import tyro
 
 import mani_dock  # noqa: F401  (registers MobileDock-v1)
-from mani_dock.expert import DockingExpert, perturb
+from mani_dock.expert import DockingExpert, run_episode
 
 
 @dataclass
@@ -28,6 +28,21 @@ class Args:
     obstacles: int = 2
     seed: int = 20000
     action_noise: float = 0.3
+
+
+class PhaseCount:
+    """The expert, counting the phase it is in at each action it gives."""
+
+    def __init__(self, expert: DockingExpert):
+        self.expert, self.steps = expert, Counter()
+
+    def __getattr__(self, name):
+        return getattr(self.expert, name)
+
+    def act(self) -> np.ndarray:
+        action = self.expert.act()
+        self.steps[self.expert.phase] += 1
+        return action
 
 
 def tally(args: Args, smooth_dock: bool) -> dict:
@@ -39,30 +54,26 @@ def tally(args: Args, smooth_dock: bool) -> dict:
         obstacles=args.obstacles,
         control_mode="pd_base_vel_tilt_pos",
     )
-    u = env.unwrapped
-    expert = DockingExpert(
-        u, blind_search=True, detour_left=True, clearance=0.15, smooth_dock=smooth_dock
+    expert = PhaseCount(
+        DockingExpert(
+            env.unwrapped,
+            blind_search=True,
+            detour_left=True,
+            clearance=0.15,
+            smooth_dock=smooth_dock,
+        )
     )
-    space = u.single_action_space
-    low, high = space.low.reshape(-1), space.high.reshape(-1)
-    phases: Counter = Counter()
-    docked = crashed = 0
-    for i in range(args.episodes):
-        rng = np.random.default_rng(args.seed + i)
-        env.reset(seed=args.seed + i)
-        expert.reset()
-        while True:
-            action = expert.act()
-            phases[expert.phase] += 1
-            _, _, terminated, truncated, info = env.step(
-                perturb(action, low, high, args.action_noise, rng)
-            )
-            if bool(terminated) or bool(truncated):
-                break
-        docked += bool(info["success"])
-        crashed += bool(info["fail"])
+    runs = [
+        run_episode(env, expert, args.seed + i, action_noise=args.action_noise)
+        for i in range(args.episodes)
+    ]
     env.close()
-    result = dict(smooth_dock=smooth_dock, docked=docked, crashed=crashed, steps=dict(phases))
+    result = dict(
+        smooth_dock=smooth_dock,
+        docked=sum(r["success"] for r in runs),
+        crashed=sum(r["collision"] for r in runs),
+        steps=dict(expert.steps),
+    )
     print(json.dumps(result), flush=True)
     return result
 
