@@ -33,6 +33,7 @@ from mani_dock.perception.model import (
     SSD_INPUT_HW,
     build_model,
     check_anchor_scales,
+    check_anchor_sizes,
     check_input_hw,
     load_checkpoint,
     save_checkpoint,
@@ -64,6 +65,15 @@ class Args:
     input_hw: tuple[int, int] = SSD_INPUT_HW
     """SSDlite's input size (height width): torchvision's 320 320 upscales our 96 x 128 frames,
     96 128 runs them at their own size, about 3x faster"""
+    anchor_sizes: tuple[int, ...] | None = None
+    """Faster R-CNN's RPN anchor sizes, 5 rising side lengths in pixels of the resized image
+    (every FPN level gets all); None: torchvision's 32 .. 512, larger than most patterns"""
+    rpn_proposals: tuple[int, int] | None = None
+    """Faster R-CNN's proposals kept (before and after the RPN's NMS) in training and in testing;
+    None: the builder's (2000 2000 and 1000 1000; the 320 arch tests with 150)"""
+    box_batch_size: int | None = None
+    """Faster R-CNN's proposals sampled per image for the box head's loss; None: torchvision's
+    512, most of them background when an image holds one or two patterns"""
     anchor_scales: tuple[float, ...] | None = None
     """SSDlite's default-box scales, 7 rising fractions of the image (one per feature map and
     a last upper one); None: torchvision's 0.2 .. 0.95, too large for far-away patterns"""
@@ -96,6 +106,9 @@ RUN_DEFINING_ARGS = (
     "min_size",
     "input_hw",
     "anchor_scales",
+    "anchor_sizes",
+    "rpn_proposals",
+    "box_batch_size",
     "batch_size",
     "epochs",
     "seed",
@@ -105,7 +118,20 @@ RUN_DEFINING_ARGS = (
 
 def model_kwargs(args: Args) -> dict:
     if args.arch.startswith("fasterrcnn"):
-        return dict(min_size=args.min_size, max_size=2 * args.min_size)
+        kwargs = dict(min_size=args.min_size, max_size=2 * args.min_size)
+        if args.anchor_sizes is not None:
+            kwargs["anchor_sizes"] = list(args.anchor_sizes)
+        if args.rpn_proposals is not None:
+            train, test = args.rpn_proposals
+            kwargs.update(
+                rpn_pre_nms_top_n_train=train,
+                rpn_post_nms_top_n_train=train,
+                rpn_pre_nms_top_n_test=test,
+                rpn_post_nms_top_n_test=test,
+            )
+        if args.box_batch_size is not None:
+            kwargs["box_batch_size_per_image"] = args.box_batch_size
+        return kwargs
     kwargs: dict = {}
     if tuple(args.input_hw) != SSD_INPUT_HW:
         kwargs["input_hw"] = list(args.input_hw)
@@ -210,6 +236,19 @@ def main(args: Args) -> dict:
             check_anchor_scales(args.arch, args.anchor_scales, name="--anchor-scales")
         except ValueError as exc:
             raise SystemExit(str(exc)) from None
+    if args.anchor_sizes is not None:
+        try:
+            check_anchor_sizes(args.arch, args.anchor_sizes, name="--anchor-sizes")
+        except ValueError as exc:
+            raise SystemExit(str(exc)) from None
+    frcnn_only = dict(rpn_proposals=args.rpn_proposals, box_batch_size=args.box_batch_size)
+    for name, value in frcnn_only.items():
+        if value is not None and not args.arch.startswith("fasterrcnn"):
+            raise SystemExit(f"--{name.replace('_', '-')} is Faster R-CNN's, not {args.arch}'s")
+    if args.rpn_proposals is not None and min(args.rpn_proposals) <= 0:
+        raise SystemExit(f"--rpn-proposals must be positive, got {args.rpn_proposals}")
+    if args.box_batch_size is not None and args.box_batch_size <= 0:
+        raise SystemExit(f"--box-batch-size must be positive, got {args.box_batch_size}")
     if args.init_from is not None:
         if args.resume:
             raise SystemExit("--init-from starts a run; --resume continues one: pick one")
@@ -230,9 +269,9 @@ def main(args: Args) -> dict:
         saved = state["args"]
         now = arg_strings(args)
         # runs from before these options had torchvision's own
-        older = {"input_hw": str(SSD_INPUT_HW), "anchor_scales": "None"}
+        older = {"input_hw": str(SSD_INPUT_HW)}
         for key in RUN_DEFINING_ARGS:
-            was = saved.get(key, older.get(key))
+            was = saved.get(key, older.get(key, "None"))
             if was != now[key]:
                 raise SystemExit(f"--resume: {key} was {was!r} in this run, now {now[key]!r}")
         weights, weights_path = None, None  # the checkpoint has every weight

@@ -180,6 +180,36 @@ def test_anchor_scales_and_init_from(tiny_dataset, two_epoch_run, tmp_path, caps
     assert not any((tmp_path / x).exists() for x in "fgh")
 
 
+def test_faster_rcnn_anchor_sizes_and_proposals(tiny_dataset, tmp_path):
+    frcnn = dict(arch="fasterrcnn_mobilenet_v3_large_fpn", input_hw=(320, 320), min_size=96)
+    sizes = (8, 16, 32, 64, 128)
+    out = tmp_path / "frcnn"
+    _train(
+        tiny_dataset,
+        out,
+        epochs=1,
+        anchor_sizes=sizes,
+        rpn_proposals=(64, 32),
+        box_batch_size=16,
+        **frcnn,
+    )
+    model, _ = load_checkpoint(out / "final.pt")  # rebuilt as trained
+    assert all(level == sizes for level in model.rpn.anchor_generator.sizes)
+    assert model.rpn._post_nms_top_n == dict(training=64, testing=32)
+    assert model.roi_heads.fg_bg_sampler.batch_size_per_image == 16
+    with pytest.raises(SystemExit, match="anchor_sizes"):
+        _train(tiny_dataset, out, epochs=1, resume=True, **frcnn)
+    with pytest.raises(SystemExit, match="5 values"):
+        _train(tiny_dataset, tmp_path / "a", epochs=1, anchor_sizes=(8, 16), **frcnn)
+    with pytest.raises(SystemExit, match="Faster R-CNN's"):
+        _train(tiny_dataset, tmp_path / "b", epochs=1, anchor_sizes=sizes)
+    with pytest.raises(SystemExit, match="--box-batch-size is Faster R-CNN's"):
+        _train(tiny_dataset, tmp_path / "c", epochs=1, box_batch_size=16)
+    with pytest.raises(SystemExit, match="positive"):
+        _train(tiny_dataset, tmp_path / "d", epochs=1, rpn_proposals=(0, 32), **frcnn)
+    assert not any((tmp_path / x).exists() for x in "abcd")
+
+
 def test_map50_by_area_bands(tiny_dataset):
     from mani_dock.perception.coco import load_coco
     from mani_dock.perception.metrics import area_bands, map50_by_area

@@ -14,7 +14,7 @@ from torchvision.models.detection import (
     fasterrcnn_mobilenet_v3_large_fpn,
     ssdlite320_mobilenet_v3_large,
 )
-from torchvision.models.detection.anchor_utils import DefaultBoxGenerator
+from torchvision.models.detection.anchor_utils import AnchorGenerator, DefaultBoxGenerator
 
 from mani_dock.perception.detection import CameraFrame, Detections
 
@@ -22,6 +22,8 @@ CHECKPOINT_FORMAT = "mani_dock.detector/1"
 SSD_INPUT_HW = (320, 320)  # what ssdlite320_mobilenet_v3_large resizes every image to
 SSD_LEVELS = 6  # SSDlite's feature maps, each with its own default-box scale
 SSD_ASPECT_RATIOS = [[2, 3]] * SSD_LEVELS  # torchvision's, which its head is sized for
+RPN_SIZES = 5  # torchvision's MobileNet Faster R-CNNs: 5 anchor sizes x 3 ratios on every level
+RPN_ASPECT_RATIOS = (0.5, 1.0, 2.0)
 CLASS_NAMES = ["charging_pattern"]  # label 1; torchvision keeps 0 for the background
 ARCHS = {
     "fasterrcnn_mobilenet_v3_large_fpn": fasterrcnn_mobilenet_v3_large_fpn,
@@ -50,11 +52,23 @@ def check_anchor_scales(arch: str, scales, name: str = "anchor_scales") -> None:
         raise ValueError(f"{name} must rise strictly within (0, 1], got {scales}")
 
 
+def check_anchor_sizes(arch: str, sizes, name: str = "anchor_sizes") -> None:
+    """Faster R-CNN's RPN anchor sizes: 5 rising side lengths in pixels of the resized image."""
+    if not arch.startswith("fasterrcnn"):
+        raise ValueError(f"{name} is Faster R-CNN's; {arch} takes anchor_scales")
+    sizes = list(sizes)
+    if len(sizes) != RPN_SIZES:
+        raise ValueError(f"{name} needs {RPN_SIZES} values, got {len(sizes)}: {sizes}")
+    if not all(0 < a < b for a, b in zip(sizes, sizes[1:], strict=False)):
+        raise ValueError(f"{name} must rise strictly from > 0 px, got {sizes}")
+
+
 def build_model(arch: str, model_kwargs: dict[str, Any] | None = None, weights_backbone=None):
     """A torchvision detector for one class (plus background), by its builder's name.
     `model_kwargs` go to the builder, except SSDlite's `input_hw` (its builder fixes 320 x 320;
     the anchors follow the feature maps of whatever size comes in) and `anchor_scales` (its
-    builder's run from 0.2 of the image up, larger than most of our far-away patterns)."""
+    builder's run from 0.2 of the image up, larger than most of our far-away patterns) and
+    Faster R-CNN's `anchor_sizes` (its builders' start at 32 px, as large as a near pattern)."""
     if arch not in ARCHS:
         raise ValueError(f"arch={arch!r} is not one of {sorted(ARCHS)}")
     kwargs = dict(model_kwargs or {})
@@ -64,6 +78,9 @@ def build_model(arch: str, model_kwargs: dict[str, Any] | None = None, weights_b
     anchor_scales = kwargs.pop("anchor_scales", None)
     if anchor_scales is not None:
         check_anchor_scales(arch, anchor_scales)
+    anchor_sizes = kwargs.pop("anchor_sizes", None)
+    if anchor_sizes is not None:
+        check_anchor_sizes(arch, anchor_sizes)
     model = ARCHS[arch](
         weights=None,
         weights_backbone=weights_backbone,
@@ -76,6 +93,12 @@ def build_model(arch: str, model_kwargs: dict[str, Any] | None = None, weights_b
         # same boxes per location, so the builder's head fits them unchanged
         model.anchor_generator = DefaultBoxGenerator(
             SSD_ASPECT_RATIOS, scales=[float(x) for x in anchor_scales]
+        )
+    if anchor_sizes is not None:
+        # every FPN level gets all sizes, as the builders do: the RPN head fits unchanged
+        levels = len(model.rpn.anchor_generator.sizes)
+        model.rpn.anchor_generator = AnchorGenerator(
+            (tuple(int(x) for x in anchor_sizes),) * levels, (RPN_ASPECT_RATIOS,) * levels
         )
     return model
 
