@@ -54,8 +54,9 @@ $(BC)/done: $(DEMOS) $(DEMOS_OBSTACLES)
 	touch $@
 
 # DAgger (`make dagger`, not in `make train`: on `bc_lm`, with the staging-point expert, it made
-# the clone worse, see the README; with the smooth expert, not measured yet): the cloned policy drives the first 0-200 steps of 300 two-obstacle and 150
-# obstacle-free episodes (most of one), the expert labels every state it visits and then takes
+# the clone worse, and on `bc_sd` with the smooth expert too: 91.5 -> 76.0 % docked with
+# obstacles, see the README): the cloned policy drives the first 0-200 steps of 300 two-obstacle
+# and 150 obstacle-free episodes (most of one), the expert labels every state it visits and then takes
 # over (~30 min side by side); BC again on everything
 data/demos/sd_dagger_obstacles2.npz: $(BC)/done
 	$(RECORD) --rollout $(BC)/policy.pt --rollout-steps 200 --episodes 150 --obstacles 2 \

@@ -119,6 +119,10 @@ class Args:
     """the first iterations fit the critic's head alone on the policy's fixed features and
     leave the policy as it is: a policy from --init-from starts with an untrained critic, whose
     first advantages are noise"""
+    freeze_state_norm: bool = False
+    """keep the observation statistics the policy starts with instead of merging every rollout
+    into them: under a policy from --init-from they otherwise drift (by up to 0.27 std and 1.5x
+    the spread over 120k steps from models/bc_sd.pt), moving its inputs while it is trained"""
     runs_dir: Path = Path("runs")
     resume: bool = False
     device: str = "auto"
@@ -163,6 +167,7 @@ RUN_DEFINING_ARGS = (
     "curriculum",
     "train_episode_steps",
     "critic_warmup_iters",
+    "freeze_state_norm",
 )
 
 
@@ -424,7 +429,8 @@ def main(args: Args) -> dict:
             if not warmup and args.target_kl and approx_kl > args.target_kl:
                 break
         # new observation statistics only between updates, so each update's ratios are exact
-        agent.state_norm.update(b_state)
+        if not args.freeze_state_norm:
+            agent.state_norm.update(b_state)
         var_y = b_returns.var()
         explained = float("nan") if var_y == 0 else 1 - (b_returns - b_values).var() / var_y
         writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], global_step)

@@ -99,6 +99,18 @@ def test_bc_fits_the_demos_resumes_and_seeds_ppo(tmp_path, dart_demos, capsys, p
     # the critic's head learnt; the policy (and the features it shares) did not move
     assert {"critic.weight", "critic.bias"} <= moved
     assert moved <= {"critic.weight", "critic.bias"} | {k for k in cloned if "state_norm" in k}
+    assert any("state_norm" in k for k in moved)  # the observation statistics merged rollouts
+    frozen = {**tiny, "exp_name": "frozen"}
+    ppo_main(
+        ppo_args(
+            tmp_path, **frozen, init_from=policy, critic_warmup_iters=1, freeze_state_norm=True
+        )
+    )
+    kept = torch.load(tmp_path / "frozen" / "policy.pt", weights_only=True)["agent"]
+    assert {k for k in cloned if not torch.equal(cloned[k], kept[k])} == {
+        "critic.weight",
+        "critic.bias",
+    }
 
 
 def test_bc_refuses_bad_input_before_any_work(tmp_path):
