@@ -233,3 +233,27 @@ def test_map50_by_area_bands(tiny_dataset):
     small = [d for d, a in zip(perfect, truth, strict=True) if a["area"] >= edges[-1]]
     missed = map50_by_area(annotations, small, split)  # only the largest found
     assert missed[next(iter(split))]["map50"] == 0.0
+
+
+def test_faster_rcnn_exports_scores_as_scores(tmp_path):
+    """torchvision's Faster R-CNN returns boxes, labels, scores (SSD: boxes, scores, labels);
+    the export must name each output by what it holds, whatever the arch."""
+    import numpy as np
+
+    from mani_dock.perception.model import build_model
+    from mani_dock.perception.onnx_export import export_onnx, one_thread_session
+
+    torch.manual_seed(0)
+    model = build_model("fasterrcnn_mobilenet_v3_large_fpn", dict(min_size=96, max_size=128))
+    model.eval()
+    image = torch.rand(3, 96, 128)
+    with torch.inference_mode():
+        ref = model([image])[0]
+    assert len(ref["scores"]) > 0  # an untrained head still scores its proposals
+    export_onnx(model, tmp_path / "frcnn.onnx", 96, 128)
+    boxes, scores, labels = one_thread_session(tmp_path / "frcnn.onnx").run(
+        None, {"image": image.numpy()}
+    )
+    assert scores.dtype == np.float32 and labels.dtype == np.int64
+    assert np.allclose(np.sort(scores)[::-1][:5], ref["scores"][:5].numpy(), atol=1e-4)
+    assert boxes.shape == (len(scores), 4) and set(labels.tolist()) <= {1}

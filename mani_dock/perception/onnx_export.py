@@ -10,6 +10,20 @@ import numpy as np
 import torch
 
 
+class _BoxesScoresLabels(torch.nn.Module):
+    """A detector whose output is (boxes, scores, labels) in that order: torchvision's dicts
+    keep their own (SSD: boxes, scores, labels; Faster R-CNN: boxes, labels, scores), and the
+    ONNX outputs are named by position."""
+
+    def __init__(self, model: torch.nn.Module):
+        super().__init__()
+        self.model = model
+
+    def forward(self, images: list[torch.Tensor]):
+        out = self.model(images)[0]
+        return out["boxes"], out["scores"], out["labels"]
+
+
 def export_onnx(model: torch.nn.Module, path: Path | io.BytesIO, height: int, width: int):
     """Export for one (3, H, W) float image in [0, 1]; outputs boxes, scores, labels. A path is
     written atomically (a temporary name, then renamed); a BytesIO is filled in memory."""
@@ -21,7 +35,7 @@ def export_onnx(model: torch.nn.Module, path: Path | io.BytesIO, height: int, wi
     example = torch.rand(3, height, width)
     model.eval()
     torch.onnx.export(
-        model,
+        _BoxesScoresLabels(model),
         ([example],),
         target,
         dynamo=False,
