@@ -4,9 +4,11 @@ started relative to the station, how long it took and whether it docked.
     python -m mani_dock.evaluate --checkpoint models/ppo_shaped.pt --episodes 3000 --obstacles 2
     python -m mani_dock.evaluate --policy align-and-drive --detector classical --episodes 200
     python -m mani_dock.evaluate --policy expert --episodes 200
+    python -m mani_dock.evaluate --checkpoint models/bc_sd.pt --episodes 3000 --workers 2
 
 Writes OUT/episodes.csv (one row per task, appended as it goes: a killed run resumes where it
-stopped, and a larger --episodes extends a finished one), OUT/heatmap.png (the paper's Fig. 6:
+stopped, and a larger --episodes extends a finished one; --workers K runs the tasks in K
+processes, each task the same as in one), OUT/heatmap.png (the paper's Fig. 6:
 success by initial distance x orientation), OUT/summary.json, and prints a line per task and,
 last, a JSON summary with episodes, success_rate, mean_time_s (docked tasks) and
 collision_rate.
@@ -15,6 +17,7 @@ collision_rate.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import sys
 import time
 from dataclasses import dataclass
@@ -67,6 +70,8 @@ class Args:
     videos: int = 0
     """record the first this many tasks as videos in OUT/videos (ManiSkill's RecordEpisode)"""
     device: str = "cpu"
+    workers: int = 1
+    """processes running tasks side by side, one env each (task i is the same in any of them)"""
 
 
 def _check(args: Args) -> Path:
@@ -76,6 +81,10 @@ def _check(args: Args) -> Path:
         raise SystemExit(f"--time-limit-s must be in (0, 100], got {args.time_limit_s}")
     if args.obstacles < 0 or args.furniture < 0 or args.videos < 0:
         raise SystemExit("--obstacles, --furniture and --videos must be >= 0")
+    if args.workers < 1:
+        raise SystemExit(f"--workers must be >= 1, got {args.workers}")
+    if args.workers > 1 and args.videos:
+        raise SystemExit("--videos records from one process: use --workers 1")
     if args.checkpoint is not None and not Path(args.checkpoint).is_file():
         raise SystemExit(f"policy checkpoint {args.checkpoint} does not exist")
     if args.detector == "model" and not Path(args.detector_checkpoint).is_file():
@@ -181,26 +190,19 @@ def main(args: Args) -> dict:
     done = {r["episode"] for r in rows}
     if done:
         print(f"resuming {out}: {len(done)} of {args.episodes} tasks done", flush=True)
-    torch.set_num_threads(1)  # one process, batch 1: more threads only fight the renderer
-    env = make_env(args, policy, out, config["detector"])
+    todo = [i for i in range(args.episodes) if i not in done]
     t0 = time.time()
-    for i in range(args.episodes):
-        if i in done:
-            continue
-        if args.videos:
-            _set_recording(env, i < args.videos)
-        row = run_task(env, policy, i, args.seed + i)
+    for row in _run_tasks(args, policy, out, config["detector"], todo):
         append_episode(csv_path, row)
         rows.append(row)
         rate = np.mean([r["success"] for r in rows])
         print(
-            f"task {i + 1}/{args.episodes} seed={row['seed']} success={row['success']} "
-            f"collision={row['collision']} time={row['time_s']:.1f}s "
+            f"task {row['episode'] + 1}/{args.episodes} seed={row['seed']} "
+            f"success={row['success']} collision={row['collision']} time={row['time_s']:.1f}s "
             f"start={row['initial_distance_m']:.2f}m/{row['initial_heading_offset_deg']:+.0f}deg "
-            f"| success rate {rate:.3f} | {time.time() - t0:.0f}s elapsed",
+            f"| success rate {rate:.3f} ({len(rows)} done) | {time.time() - t0:.0f}s elapsed",
             flush=True,
         )
-    env.close()
     rows.sort(key=lambda r: r["episode"])
     summary = dict(**summarize(rows), **config, out=str(out))
     title = (
@@ -211,6 +213,40 @@ def main(args: Args) -> dict:
     write_json_atomic(out / "summary.json", summary)
     print(json.dumps(summary))
     return summary
+
+
+def _run_tasks(args: Args, policy, out: Path, detector: str, todo: list[int]):
+    """Yield each task's row as it finishes: in this process, or in --workers processes (spawned,
+    each with its own env and policy; in the order they finish)."""
+    if not todo:
+        return
+    if args.workers == 1 or len(todo) <= 1:
+        torch.set_num_threads(1)  # one process, batch 1: more threads only fight the renderer
+        env = make_env(args, policy, out, detector)
+        for i in todo:
+            if args.videos:
+                _set_recording(env, i < args.videos)
+            yield run_task(env, policy, i, args.seed + i)
+        env.close()
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(min(args.workers, len(todo)), _start_worker, (args, out, detector)) as pool:
+        yield from pool.imap_unordered(_worker_task, todo)
+
+
+_worker: tuple = ()  # a --workers process's env, policy and first seed
+
+
+def _start_worker(args: Args, out: Path, detector: str) -> None:
+    global _worker
+    torch.set_num_threads(1)
+    policy = make_policy(args.policy, args.checkpoint, args.device)
+    _worker = (make_env(args, policy, out, detector), policy, args.seed)
+
+
+def _worker_task(episode: int) -> dict:
+    env, policy, seed = _worker
+    return run_task(env, policy, episode, seed + episode)
 
 
 def _set_recording(env: gym.Env, on: bool) -> None:

@@ -4,7 +4,9 @@
     .venv/bin/python scripts/failure_geometry.py --eval results/eval/bc_near_oracle_obstacles0
 
 Replays the failed tasks of a finished `mani_dock.evaluate` run (the same checkpoint, seeds and
-options, from its config.json: deterministic policy, seeded episodes, so the same failures).
+options, from its config.json: deterministic policy, seeded episodes, so the same failures on
+the machine that ran it; on another machine (CPU, library build) trajectories can drift and
+the line says `replayed: false`).
 At each crash it finds the point of the nearest obstacle, furniture piece or wall the base
 touches and its bearing from the laser (which sees +-90 degrees from the front edge of the
 base); at each time-out, how far the robot is from its docked pose, how far off it heads, and

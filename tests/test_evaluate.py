@@ -87,6 +87,15 @@ def test_expert_protocol_resumes_and_refuses_another_config(tmp_path, capsys):
         main(Args(**{**base, "seed": 4}))
 
 
+def test_workers_run_the_same_tasks(tmp_path):
+    base = dict(policy="expert", episodes=3, seed=5, time_limit_s=3.0, furniture=1, obstacles=1)
+    main(Args(**base, out=tmp_path / "one"))
+    main(Args(**base, out=tmp_path / "two", workers=2))
+    one = read_episodes(tmp_path / "one" / "episodes.csv")
+    two = sorted(read_episodes(tmp_path / "two" / "episodes.csv"), key=lambda r: r["episode"])
+    assert [r["episode"] for r in two] == [0, 1, 2] and two == one
+
+
 def test_align_and_drive_runs_the_protocol(tmp_path):
     summary = main(
         Args(policy="align-and-drive", episodes=1, out=tmp_path / "ad", time_limit_s=2.0)
@@ -122,6 +131,10 @@ def test_bad_options_fail_before_any_work(tmp_path):
         main(Args(policy="ppo", checkpoint=bad, out=tmp_path / "a"))
     with pytest.raises(SystemExit, match="episodes"):
         main(Args(policy="expert", episodes=0, out=tmp_path / "a"))
+    with pytest.raises(SystemExit, match="--workers"):
+        main(Args(policy="expert", workers=0, out=tmp_path / "a"))
+    with pytest.raises(SystemExit, match="--workers 1"):
+        main(Args(policy="expert", workers=2, videos=1, out=tmp_path / "a"))
     with pytest.raises(SystemExit, match="detector checkpoint"):
         missing = bad.with_name("x.pt")
         main(Args(policy="align-and-drive", detector="model", detector_checkpoint=missing))
