@@ -161,30 +161,37 @@ def _make_scene(args: Generate):
     )
 
 
+def arranged_scenes(args: Generate, images: list[int]):
+    """Yield (i, scene) with the scene arranged as image i of the dataset `args` describes (its
+    room rebuilt when i's differs from the last one's)."""
+    scene = _make_scene(args)
+    room = None
+    for i in images:
+        g = i // args.images_per_room
+        if g != room:
+            scene.reset(seed=_seed(args.seed, 1, g), options=dict(reconfigure=True))
+            room = g
+        scene.arrange(_seed(args.seed, 2, i))
+        yield i, scene
+
+
 def _generate_shard(args: Generate, show_progress: bool = True) -> int:
     images = _shard_images(args)
     todo = [i for i in images if not _done(args.out, i)]
     if not todo:
         return 0
     (args.out / "images").mkdir(parents=True, exist_ok=True)
-    scene = _make_scene(args)
     bar = tqdm(
         total=len(images), initial=len(images) - len(todo), unit="img", disable=not show_progress
     )
-    room = None
-    for i in todo:
-        g = i // args.images_per_room
-        if g != room:
-            scene.reset(seed=_seed(args.seed, 1, g), options=dict(reconfigure=True))
-            room = g
-        scene.arrange(_seed(args.seed, 2, i))
+    for i, scene in arranged_scenes(args, todo):
         rgb, labels = scene.render_labelled(args.min_visible_fraction, args.min_box_px)
         image = dict(
             id=i,
             file_name=_image_name(i),
             width=args.width,
             height=args.height,
-            room=g,
+            room=i // args.images_per_room,
             light_level=round(float(scene.light_levels[0]), 4),
         )
         anns = [

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from mani_dock import eval_detector, train_detector
+from mani_dock.perception.metrics import match_detections
 from mani_dock.perception.model import load_checkpoint
 
 TINY = dict(
@@ -257,3 +258,17 @@ def test_faster_rcnn_exports_scores_as_scores(tmp_path):
     assert scores.dtype == np.float32 and labels.dtype == np.int64
     assert np.allclose(np.sort(scores)[::-1][:5], ref["scores"][:5].numpy(), atol=1e-4)
     assert boxes.shape == (len(scores), 4) and set(labels.tolist()) <= {1}
+
+
+def test_match_detections_is_greedy_by_score():
+    labelled = [dict(bbox=[0, 0, 10, 10]), dict(bbox=[50, 50, 10, 10])]
+    detections = [
+        dict(bbox=[1, 1, 10, 10], score=0.6),  # IoU 0.68 with the first: a duplicate, unmatched
+        dict(bbox=[0, 0, 10, 10], score=0.9),  # the first, exactly
+        dict(bbox=[80, 80, 5, 5], score=0.95),  # on nothing
+    ]
+    found, unmatched = match_detections(labelled, detections)
+    assert found == [True, False]
+    assert unmatched[0] == 0.0 and abs(unmatched[1] - 81 / 119) < 1e-6
+    assert match_detections(labelled, []) == ([False, False], [])
+    assert match_detections([], detections[:1]) == ([], [0.0])

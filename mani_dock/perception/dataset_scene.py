@@ -273,12 +273,24 @@ class PatternDatasetScene(MobileDockEnv):
     def render_labelled(self, min_visible_fraction: float, min_box_px: float):
         """Render the head camera; return the RGB image (H, W, 3) uint8 and the labels: a list of
         dicts with `bbox` (x, y, w, h), `visible_fraction`, and the projected corners' box."""
+        rgb, patterns = self.render_patterns()
+        labels = [
+            dict(p, visible_fraction=round(p["visible_fraction"], 4))
+            for p in patterns
+            if p["visible_fraction"] >= min_visible_fraction and min(p["bbox"][2:]) >= min_box_px
+        ]
+        return rgb, labels
+
+    def render_patterns(self):
+        """Render the head camera; return the RGB image and every pattern board with a pixel in
+        view, labelled or not: `bbox` of its visible pixels, `visible_fraction` of its projected
+        area (at most 1), `projected_box`."""
         head, _, _ = self._sense(dict(rgb=True, segmentation=True))
         rgb = head["rgb"][0].cpu().numpy()
         seg = head["segmentation"][0, ..., 0]
         cam = self.agent.head_camera_link.pose.to_transformation_matrix()
         w, h = self.head_camera.width, self.head_camera.height
-        labels = []
+        patterns = []
         for sid, corners in self.pattern_instances():
             mask = seg == sid
             pixels = int(mask.sum())
@@ -292,14 +304,11 @@ class PatternDatasetScene(MobileDockEnv):
             full_area = 0.5 * abs(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1)))
             visible = pixels / max(full_area, 1.0)
             box = mask_boxes(mask[None]).boxes[0].tolist()
-            bw, bh = box[2] - box[0], box[3] - box[1]
-            if visible < min_visible_fraction or min(bw, bh) < min_box_px:
-                continue
-            labels.append(
+            patterns.append(
                 dict(
-                    bbox=[box[0], box[1], bw, bh],
-                    visible_fraction=round(float(min(visible, 1.0)), 4),
+                    bbox=[box[0], box[1], box[2] - box[0], box[3] - box[1]],
+                    visible_fraction=float(min(visible, 1.0)),
                     projected_box=[float(x.min()), float(y.min()), float(x.max()), float(y.max())],
                 )
             )
-        return rgb, labels
+        return rgb, patterns

@@ -9,6 +9,7 @@ import time
 import torch
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
+from torchvision.ops import box_iou
 from tqdm import tqdm
 
 
@@ -94,3 +95,30 @@ def map50_by_area(
             map50=float(p[p > -1].mean()) if (p > -1).any() else None, boxes=counts[name]
         )
     return out
+
+
+def _xyxy(boxes: list[list[float]]) -> torch.Tensor:
+    t = torch.tensor(boxes, dtype=torch.float32).reshape(-1, 4)
+    return torch.cat([t[:, :2], t[:, :2] + t[:, 2:]], 1)
+
+
+def match_detections(
+    labelled: list[dict], detections: list[dict], iou: float = 0.5
+) -> tuple[list[bool], list[float]]:
+    """COCO boxes (x, y, w, h) of one image, matched greedily by score as mAP does: each
+    detection takes the unmatched labelled box it overlaps most, if by >= `iou`. Returns which
+    labelled boxes were found, and the best IoU of each detection left unmatched."""
+    taken = torch.zeros(len(labelled), dtype=torch.bool)
+    if not detections:
+        return taken.tolist(), []
+    ious = box_iou(_xyxy([d["bbox"] for d in detections]), _xyxy([g["bbox"] for g in labelled]))
+    unmatched = []
+    for k in sorted(range(len(detections)), key=lambda k: -detections[k]["score"]):
+        row = ious[k].clone()
+        best = float(row.max()) if row.numel() else 0.0
+        row[taken] = -1.0  # each labelled box is found once; a second box on it is a false alarm
+        if row.numel() and float(row.max()) >= iou:
+            taken[int(row.argmax())] = True
+        else:
+            unmatched.append(best)
+    return taken.tolist(), unmatched
