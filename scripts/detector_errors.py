@@ -19,13 +19,13 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 import tyro
 
 from mani_dock.gen_dataset import GENERATOR_VERSION, Generate, arranged_scenes
 from mani_dock.perception.coco import load_coco, write_json_atomic
 from mani_dock.perception.data import PatternDataset
+from mani_dock.perception.dataset_scene import is_labelled
 from mani_dock.perception.metrics import coco_map, match_detections, predict
 from mani_dock.perception.model import load_checkpoint
 
@@ -54,12 +54,7 @@ def hidden_patterns(data: Path, labelled: dict[int, list[dict]]) -> list[dict]:
     hidden = []
     for i, scene in arranged_scenes(args, sorted(labelled)):
         _, patterns = scene.render_patterns()
-        kept = [
-            p
-            for p in patterns
-            if p["visible_fraction"] >= args.min_visible_fraction
-            and min(p["bbox"][2:]) >= args.min_box_px
-        ]
+        kept = [p for p in patterns if is_labelled(p, args.min_visible_fraction, args.min_box_px)]
         remade = sorted(tuple(round(v, 2) for v in p["bbox"]) for p in kept)
         if remade != sorted(tuple(a["bbox"]) for a in labelled[i]):
             raise SystemExit(f"image {i}: the generator does not remake its labels")
@@ -109,7 +104,7 @@ def main(args: Args) -> dict:
         hidden = hidden_patterns(args.data, {im["id"]: gts[im["id"]] for im in doc["images"]})
         next_id = max((a["id"] for a in doc["annotations"]), default=0) + 1
         for k, h in enumerate(hidden):
-            area = float(np.prod(h["bbox"][2:]))
+            area = float(h["bbox"][2] * h["bbox"][3])
             doc["annotations"].append(dict(h, id=next_id + k, category_id=1, area=area, iscrowd=1))
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "with_ignored.json"

@@ -99,6 +99,14 @@ def _build_distractor(scene, kind: str, env_i: int, name: str, rng) -> Actor:
     return b.build_kinematic(name=f"{name}_{env_i}")
 
 
+def is_labelled(pattern: dict, min_visible_fraction: float, min_box_px: float) -> bool:
+    """Whether a rendered pattern (`render_patterns`) gets a box: visible enough, not too thin."""
+    return (
+        pattern["visible_fraction"] >= min_visible_fraction
+        and min(pattern["bbox"][2:]) >= min_box_px
+    )
+
+
 class PatternDatasetScene(MobileDockEnv):
     """MobileDock-v1 with extra boards and distractors; renders labelled head-camera frames.
     Made directly (not through gym.make), one env on the CPU."""
@@ -277,7 +285,7 @@ class PatternDatasetScene(MobileDockEnv):
         labels = [
             dict(p, visible_fraction=round(p["visible_fraction"], 4))
             for p in patterns
-            if p["visible_fraction"] >= min_visible_fraction and min(p["bbox"][2:]) >= min_box_px
+            if is_labelled(p, min_visible_fraction, min_box_px)
         ]
         return rgb, labels
 
