@@ -28,8 +28,9 @@ lint: setup
 # 100 tasks. Rerun after a kill: each finished step is kept; recordings, BC and PPO resume.
 DEMOS := data/demos/sd_free.npz
 DEMOS_OBSTACLES := data/demos/sd_obstacles2.npz data/demos/sd_obstacles2_b.npz
-RECORD := $(PY) -m mani_dock.expert --action-noise 0.3 --control-mode pd_base_vel_tilt_pos \
-	--blind-search --detour-left --detection-memory --laser-memory --clearance 0.15 --smooth-dock
+EXPERT := $(PY) -m mani_dock.expert --action-noise 0.3 --control-mode pd_base_vel_tilt_pos \
+	--blind-search --detection-memory --laser-memory --smooth-dock
+RECORD := $(EXPERT) --detour-left --clearance 0.15
 BC := runs/bc_sd
 DAGGER := data/demos/sd_dagger_obstacles2.npz data/demos/sd_dagger_obstacles2_b.npz \
 	data/demos/sd_dagger_free.npz
@@ -88,18 +89,28 @@ train: setup $(BC)/done
 		--out results/eval/make_train
 
 # The paper's two baselines on the sparse reward, with the same network, obstacles and PPO budget
-# as `make train`'s PPO step, from random weights: plain PPO, and PPO with the BC loss on the
-# same demonstrations (~1 h each on 2 cores); then Fig. 5 of the three runs
+# as `make train`'s PPO step, from random weights: plain PPO, and PPO with the BC loss on
+# demonstrations of the same expert keeping 0.25 m from obstacles (the set `runs/bc_c25` was
+# cloned from; ~1 h each on 2 cores); then Fig. 5 of the three runs
+C25_DEMOS := data/demos/c25_free.npz data/demos/c25_obstacles2.npz data/demos/c25_obstacles2_b.npz
 SPARSE := --reward sparse --detection-memory --laser-memory --near-range-m 1.5 --obstacles 2 \
 	--no-curriculum --total-timesteps 120000 --eval-every 30 --eval-episodes 8
 
-baselines: setup $(DEMOS) $(DEMOS_OBSTACLES)
+data/demos/c25_free.npz: | setup
+	$(EXPERT) --detour-left --clearance 0.25 --episodes 300 --seed 60000 --record $@
+
+data/demos/c25_obstacles2.npz: | setup
+	$(EXPERT) --detour-left --clearance 0.25 --episodes 150 --obstacles 2 --seed 70000 --record $@
+
+data/demos/c25_obstacles2_b.npz: | setup
+	$(EXPERT) --detour-left --clearance 0.25 --episodes 225 --obstacles 2 --seed 71000 --record $@
+
+baselines: setup $(C25_DEMOS)
 	$(PY) -m mani_dock.ppo --exp-name ppo_sparse_lm $(SPARSE) \
 		$(if $(wildcard runs/ppo_sparse_lm/ckpt.pt),--resume,)
-	$(PY) -m mani_dock.ppo --exp-name ppo_bc_sd $(SPARSE) \
-		--bc-demos $(DEMOS) $(DEMOS_OBSTACLES) --bc-coef 0.5 \
-		$(if $(wildcard runs/ppo_bc_sd/ckpt.pt),--resume,)
-	$(PY) -m mani_dock.plot runs/ppo_sparse_lm runs/ppo_bc_sd $(RUN) \
+	$(PY) -m mani_dock.ppo --exp-name ppo_bc_c25 $(SPARSE) --bc-demos $(C25_DEMOS) --bc-coef 0.5 \
+		$(if $(wildcard runs/ppo_bc_c25/ckpt.pt),--resume,)
+	$(PY) -m mani_dock.plot runs/ppo_sparse_lm runs/ppo_bc_c25 $(RUN) \
 		--labels "PPO (sparse)" "PPO + BC (sparse)" "BC, then PPO + BC (shaped)" \
 		--out results/fig5_sd.png > results/fig5_sd.json
 

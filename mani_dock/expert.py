@@ -41,7 +41,7 @@ import mani_dock  # noqa: F401  (registers MobileDock-v1)
 from mani_dock.learning.demos import EpisodeParts
 from mani_dock.learning.envs import EnvConfig, _dock_env
 from mani_dock.paths import SHIPPED_DETECTOR
-from mani_dock.planning import OccupancyGrid, astar, fence_right_of
+from mani_dock.planning import OccupancyGrid, astar, fence_beside, outer_side
 from mani_dock.runs import file_digest
 from mani_dock.task.dock_env import MobileDockEnv
 from mani_dock.task.robot import Giraff
@@ -75,14 +75,18 @@ class DockingExpert:
         detour_left: bool = False,
         clearance: float | None = None,
         smooth_dock: bool = False,
+        detour_inside: bool = False,
     ):
         if env.num_envs != 1:
             raise ValueError("the expert drives one env at a time (num_envs=1)")
+        if detour_left and detour_inside:
+            raise ValueError("detour_left and detour_inside are two rules: choose one")
         self.env = env
         if clearance is not None:
             self.clearance = clearance
         self.blind_search = blind_search
         self.detour_left = detour_left
+        self.detour_inside = detour_inside
         self.smooth_dock = smooth_dock
         self.path: list[np.ndarray] = []
         self.phase = "drive"
@@ -117,10 +121,13 @@ class DockingExpert:
         self.staging = env.docked_base_xy.cpu().numpy() - np.array([self.staging_distance, 0.0])
         start = env.agent.base_pose_2d[0, :2].cpu().numpy()
         self.grids = [grid]  # tried in turn: the fenced one first, if there is one
-        if self.detour_left and obstacles:
+        if (self.detour_left or self.detour_inside) and obstacles:
             ahead = self.staging - start
             heading = math.atan2(ahead[1], ahead[0])
-            self.grids.insert(0, fence_right_of(grid, obstacles, heading, inflate))
+            side = (
+                outer_side(start, self.staging, self.staging[1]) if self.detour_inside else "right"
+            )
+            self.grids.insert(0, fence_beside(grid, obstacles, heading, inflate, side=side))
         self._plan()
         self.phase = "search" if self.blind_search and not self._pattern_in_view() else "drive"
 
@@ -282,6 +289,10 @@ class Args:
     detour_left: bool = False
     """pass every obstacle on its left (it stays on the robot's right) instead of on the shorter
     side, which only the map tells when an obstacle sits near the straight line"""
+    detour_inside: bool = False
+    """pass every obstacle on the side towards the station's normal line, the way the final
+    approach turns (the outer side, which --detour-left takes from half the starts, needs a
+    sharp turn back round the obstacle), instead of --detour-left's one side"""
     detection_memory: bool = False
     """record the env's detection memory in the state (for PPO/BC with --detection-memory)"""
     laser_memory: bool = False
@@ -425,6 +436,8 @@ def main(args: Args) -> dict:
         raise SystemExit("--detection-memory is an observation option: it needs --record")
     if args.laser_memory and args.record is None:
         raise SystemExit("--laser-memory is an observation option: it needs --record")
+    if args.detour_left and args.detour_inside:
+        raise SystemExit("--detour-left and --detour-inside are two rules for one choice: pick one")
     if args.clearance < 0:
         raise SystemExit(f"--clearance must be >= 0, got {args.clearance}")
     if args.detector == "model" and args.record is None:
@@ -486,6 +499,7 @@ def main(args: Args) -> dict:
         detour_left=args.detour_left,
         clearance=args.clearance,
         smooth_dock=args.smooth_dock,
+        detour_inside=args.detour_inside,
     )
     if learner is not None:
         learner.reset(env)  # builds its network for this env, refusing other observations
@@ -523,6 +537,7 @@ def main(args: Args) -> dict:
                 action_noise=args.action_noise,
                 blind_search=args.blind_search,
                 detour_left=args.detour_left,
+                detour_inside=args.detour_inside,
                 rollout=None if args.rollout is None else str(args.rollout),
                 rollout_steps=args.rollout_steps if args.rollout is not None else 0,
                 detection_memory=args.detection_memory,

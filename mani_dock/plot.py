@@ -5,6 +5,10 @@ the share of those episodes that docked (a sparse and a shaped score are not on 
     python -m mani_dock.plot runs/ppo_sparse runs/ppo_bc runs/ppo_shaped --out results/fig5.png
 
 Prints the binned numbers as JSON (last line) so the figure can be checked without looking.
+That JSON can be read back (`--curves-from`) to draw runs whose logs are no longer on this
+machine beside new ones:
+
+    python -m mani_dock.plot runs/ppo_bc --curves-from results/fig5_lm.json --out fig5.png
 """
 
 from __future__ import annotations
@@ -64,9 +68,29 @@ class Args:
     """PPO run folders (runs/NAME) to compare"""
     labels: list[str] = field(default_factory=list)
     """legend names, one per run (default: the folder names)"""
+    curves_from: list[Path] = field(default_factory=list)
+    """earlier outputs of this command (its printed JSON): their curves are drawn first"""
     window: int = 10_000
     """environment steps per point (the paper's 10k)"""
     out: Path = Path("results/fig5.png")
+
+
+def read_curves(path: Path, window: int) -> dict[str, dict]:
+    """The curves of an earlier plot's JSON (the last line of its output), checked to be binned
+    in the same window as this plot."""
+    try:
+        lines = Path(path).read_text().strip().splitlines()
+        summary = json.loads(lines[-1])
+        curves = summary["curves"]
+    except (OSError, IndexError, ValueError, KeyError) as e:
+        msg = f"--curves-from {path}: not the JSON output of mani_dock.plot ({e})"
+        raise SystemExit(msg) from None
+    if summary.get("window") != window:
+        raise SystemExit(
+            f"--curves-from {path} is binned per {summary.get('window')} steps, "
+            f"this plot per {window}"
+        )
+    return curves
 
 
 def main(args: Args) -> dict:
@@ -74,6 +98,12 @@ def main(args: Args) -> dict:
         raise SystemExit(f"{len(args.labels)} --labels for {len(args.runs)} runs")
     labels = args.labels or [Path(r).name for r in args.runs]
     curves = {}
+    earlier = [read_curves(path, args.window) for path in args.curves_from]
+    names = [label for c in earlier for label in c] + labels
+    if len(set(names)) != len(names):
+        raise SystemExit(f"two curves have one label: {sorted(names)}")
+    for c in earlier:
+        curves.update(c)
     for run, label in zip(args.runs, labels, strict=True):
         score = window_means(*read_scalars(run, SCORE_TAG), args.window)
         length = window_means(*read_scalars(run, LENGTH_TAG), args.window)

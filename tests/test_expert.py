@@ -9,11 +9,19 @@ from mani_dock.expert import Args, DockingExpert, main
 
 
 @pytest.mark.parametrize(
-    ("detour_left", "smooth_dock"), [(False, False), (True, False), (True, True)]
+    ("detour", "smooth_dock"),
+    [(None, False), ("left", False), ("left", True), ("inside", True)],
 )
-def test_expert_docks_around_obstacles(capsys, detour_left, smooth_dock):
+def test_expert_docks_around_obstacles(capsys, detour, smooth_dock):
     summary = main(
-        Args(episodes=3, obstacles=1, seed=0, detour_left=detour_left, smooth_dock=smooth_dock)
+        Args(
+            episodes=3,
+            obstacles=1,
+            seed=0,
+            detour_left=detour == "left",
+            detour_inside=detour == "inside",
+            smooth_dock=smooth_dock,
+        )
     )
     assert summary["episodes"] == 3
     assert summary["success_rate"] == 1.0 and summary["collision_rate"] == 0.0
@@ -104,3 +112,8 @@ def test_a_blocked_looking_line_at_the_staging_point_still_docks_in():
     expert.env.pattern_spec = SimpleNamespace(centre_height=0.5)
     action = expert._act()
     assert expert.phase == "approach" and action[0] > 0
+
+
+def test_two_detour_rules_are_refused_before_any_work():
+    with pytest.raises(SystemExit, match="--detour-left and --detour-inside"):
+        main(Args(episodes=1, obstacles=1, detour_left=True, detour_inside=True))

@@ -32,3 +32,29 @@ def test_plot_reads_runs(tmp_path, capsys):
     assert out.stat().st_size > 0
     with pytest.raises(SystemExit, match="no TensorBoard"):
         main(Args(runs=[tmp_path / "missing"], out=out))
+
+
+def test_plot_draws_earlier_curves_beside_runs(tmp_path, capsys):
+    new = tmp_path / "new"
+    writer = SummaryWriter(str(new))
+    for step in range(0, 20_000, 5000):
+        writer.add_scalar("train/return", 0.5, step)
+        writer.add_scalar("train/episode_len", 50.0, step)
+        writer.add_scalar("train/success_once", 1.0, step)
+    writer.close()
+
+    def plot(**kwargs):
+        main(Args(runs=[new], out=tmp_path / "fig.png", **kwargs))
+        return json.loads(capsys.readouterr().out.splitlines()[-1])["curves"]
+
+    first = tmp_path / "first.json"
+    first.write_text("a log line\n" + json.dumps(dict(window=10_000, curves=plot(labels=["old"]))))
+    curves = plot(curves_from=[first])
+    assert list(curves) == ["old", "new"] and curves["old"] == curves["new"]
+    with pytest.raises(SystemExit, match="one label"):
+        plot(labels=["old"], curves_from=[first])
+    with pytest.raises(SystemExit, match="binned per 10000"):
+        plot(curves_from=[first], window=5000)
+    (tmp_path / "bad.json").write_text("not json")
+    with pytest.raises(SystemExit, match="not the JSON output"):
+        plot(curves_from=[tmp_path / "bad.json"])
