@@ -52,6 +52,10 @@ def test_summary_and_grid():
     assert s["median_collision_time_s"] == 10.0
     rows[1]["obstacles_placed"] = 2
     assert summarize(rows)["docked_by_obstacles_placed"] == {"0": [2, 2], "2": [0, 1]}
+    rows[0]["obstacles_placed"], rows[1]["initial_bearing_deg"] = 1, 30.0
+    sides = summarize(rows)["docked_with_obstacles_by_start_side"]
+    assert sides == {"left": [0, 1], "right": [1, 1]}
+    rows[0]["obstacles_placed"] = 0
     rate, count = success_grid(rows)
     assert count.sum() == 3 and count[0, 0] == 2 and count[-1, -1] == 1  # edges go to end bins
     assert rate[0, 0] == 1.0 and rate[-1, -1] == 0.0 and np.isnan(rate[2, 2])

@@ -47,6 +47,7 @@ def summarize(rows: list[dict]) -> dict:
         raise ValueError("no episodes to summarize")
     wins = [r for r in rows if r["success"]]
     crash_times = [r["time_s"] for r in rows if r["collision"]]
+    with_obstacles = [r for r in rows if r["obstacles_placed"] > 0]
     return dict(
         episodes=len(rows),
         success_rate=len(wins) / len(rows),
@@ -63,6 +64,19 @@ def summarize(rows: list[dict]) -> dict:
                 sum(r["obstacles_placed"] == k for r in rows),
             ]
             for k in sorted({int(r["obstacles_placed"]) for r in rows})
+        },
+        # tasks with an obstacle, by the side of the station's normal line the robot starts on,
+        # seen from the start facing the station (left: bearing > 0): [docked, tasks]
+        docked_with_obstacles_by_start_side={
+            side: [
+                sum(
+                    bool(r["success"])
+                    for r in with_obstacles
+                    if (r["initial_bearing_deg"] > 0) == left
+                ),
+                sum((r["initial_bearing_deg"] > 0) == left for r in with_obstacles),
+            ]
+            for side, left in (("left", True), ("right", False))
         },
     )
 
