@@ -292,7 +292,8 @@ class Args:
     detour_inside: bool = False
     """pass every obstacle on the side towards the station's normal line, the way the final
     approach turns (the outer side, which --detour-left takes from half the starts, needs a
-    sharp turn back round the obstacle), instead of --detour-left's one side"""
+    sharp turn back round the obstacle), instead of --detour-left's one side; a clone of it
+    did worse than one of --detour-left (runs/bc_si in the README)"""
     detection_memory: bool = False
     """record the env's detection memory in the state (for PPO/BC with --detection-memory)"""
     laser_memory: bool = False

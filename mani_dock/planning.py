@@ -72,13 +72,13 @@ def fence_beside(
     side: Literal["right", "left"] = "right",
 ) -> OccupancyGrid:
     """A copy of `grid` with a wall from each obstacle to the `side` of `heading` (rad), so a
-    path going that way passes every obstacle on the other side: a rule a
-    policy can copy from what its laser sees, where the shorter side of an obstacle near the
-    line only the map shows."""
+    path going that way passes every obstacle on the other side: a rule a policy can copy from
+    what its laser sees, where the shorter side of an obstacle near the line only the map shows."""
     fenced = OccupancyGrid(grid.occupied.copy(), grid.origin, grid.resolution)
-    right = np.array([math.sin(heading), -math.cos(heading)]) * (1 if side == "right" else -1)
+    right = np.array([math.sin(heading), -math.cos(heading)])
+    towards = right if side == "right" else -right
     for xy in obstacles_xy:
-        fenced.add_box(np.asarray(xy) + right * reach / 2, heading, (0.01, reach / 2), inflate)
+        fenced.add_box(np.asarray(xy) + towards * reach / 2, heading, (0.01, reach / 2), inflate)
     return fenced
 
 
