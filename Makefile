@@ -91,7 +91,8 @@ train: setup $(BC)/done
 # The paper's two baselines on the sparse reward, with the same network, obstacles and PPO budget
 # as `make train`'s PPO step, from random weights: plain PPO, and PPO with the BC loss on
 # demonstrations of the same expert keeping 0.25 m from obstacles (the set `runs/bc_c25` was
-# cloned from; ~1 h each on 2 cores); then Fig. 5 of the three runs
+# cloned from; over an hour each on 2 cores: evaluations of a policy that does not dock yet run
+# near 1000 steps an episode); then Fig. 5 of the three runs
 C25_DEMOS := data/demos/c25_free.npz data/demos/c25_obstacles2.npz data/demos/c25_obstacles2_b.npz
 SPARSE := --reward sparse --detection-memory --laser-memory --near-range-m 1.5 --obstacles 2 \
 	--no-curriculum --total-timesteps 120000 --eval-every 30 --eval-episodes 8
