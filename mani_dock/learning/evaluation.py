@@ -41,6 +41,11 @@ def start_geometry(
     return distance, bearing, math.degrees(offset)
 
 
+def _docked_of(rows: list[dict]) -> list[int]:
+    """[docked, tasks] of some rows."""
+    return [sum(bool(r["success"]) for r in rows), len(rows)]
+
+
 def summarize(rows: list[dict]) -> dict:
     """Success and collision rates over all tasks; times over the docked ones, as the paper."""
     if not rows:
@@ -48,6 +53,8 @@ def summarize(rows: list[dict]) -> dict:
     wins = [r for r in rows if r["success"]]
     crash_times = [r["time_s"] for r in rows if r["collision"]]
     with_obstacles = [r for r in rows if r["obstacles_placed"] > 0]
+    from_left = [r for r in with_obstacles if r["initial_bearing_deg"] > 0]
+    from_right = [r for r in with_obstacles if r["initial_bearing_deg"] <= 0]
     return dict(
         episodes=len(rows),
         success_rate=len(wins) / len(rows),
@@ -59,25 +66,14 @@ def summarize(rows: list[dict]) -> dict:
         median_collision_time_s=float(np.median(crash_times)) if crash_times else None,
         # short starts leave room for fewer obstacles: "k placed": [docked, tasks]
         docked_by_obstacles_placed={
-            str(k): [
-                sum(bool(r["success"]) for r in rows if r["obstacles_placed"] == k),
-                sum(r["obstacles_placed"] == k for r in rows),
-            ]
+            str(k): _docked_of([r for r in rows if r["obstacles_placed"] == k])
             for k in sorted({int(r["obstacles_placed"]) for r in rows})
         },
         # tasks with an obstacle, by the side of the station's normal line the robot starts on,
         # seen from the start facing the station (left: bearing > 0): [docked, tasks]
-        docked_with_obstacles_by_start_side={
-            side: [
-                sum(
-                    bool(r["success"])
-                    for r in with_obstacles
-                    if (r["initial_bearing_deg"] > 0) == left
-                ),
-                sum((r["initial_bearing_deg"] > 0) == left for r in with_obstacles),
-            ]
-            for side, left in (("left", True), ("right", False))
-        },
+        docked_with_obstacles_by_start_side=dict(
+            left=_docked_of(from_left), right=_docked_of(from_right)
+        ),
     )
 
 
