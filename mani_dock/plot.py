@@ -30,19 +30,18 @@ def read_scalars(run: Path, tag: str) -> tuple[np.ndarray, np.ndarray]:
     """(steps, values) of one scalar over all the run's event files, in step order."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    files = sorted(Path(run).glob("events.out.tfevents.*"))
-    if not files:
+    if not list(Path(run).glob("events.out.tfevents.*")):
         raise SystemExit(f"{run} has no TensorBoard event files")
-    steps, values = [], []
-    for f in files:
-        acc = EventAccumulator(str(f), size_guidance={"scalars": 0})
-        acc.Reload()
-        if tag in acc.Tags()["scalars"]:
-            for e in acc.Scalars(tag):
-                steps.append(e.step)
-                values.append(e.value)
+    # One accumulator over the folder: a resumed run's writer (purge_step) drops what the
+    # killed one logged past its last checkpoint, so those episodes are not counted twice.
+    acc = EventAccumulator(str(run), size_guidance={"scalars": 0})
+    acc.Reload()
+    if tag not in acc.Tags()["scalars"]:
+        return np.zeros(0, int), np.zeros(0)
+    events = acc.Scalars(tag)
+    steps = np.asarray([e.step for e in events])
     order = np.argsort(steps, kind="stable")
-    return np.asarray(steps)[order], np.asarray(values, float)[order]
+    return steps[order], np.asarray([e.value for e in events], float)[order]
 
 
 def window_means(

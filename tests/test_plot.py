@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from torch.utils.tensorboard import SummaryWriter
 
-from mani_dock.plot import Args, main, window_means
+from mani_dock.plot import Args, main, read_scalars, window_means
 
 
 def test_window_means():
@@ -32,6 +32,22 @@ def test_plot_reads_runs(tmp_path, capsys):
     assert out.stat().st_size > 0
     with pytest.raises(SystemExit, match="no TensorBoard"):
         main(Args(runs=[tmp_path / "missing"], out=out))
+
+
+def test_a_resumed_run_counts_the_episodes_after_its_checkpoint_once(tmp_path):
+    """Killed at step 12k with its checkpoint at 10k: the resumed writer (purge_step=10k)
+    logs 10k-20k again, and only those count."""
+    killed = SummaryWriter(str(tmp_path), filename_suffix=".a")
+    for step in range(0, 12_000, 1000):
+        killed.add_scalar("train/success_once", 0.0, step)
+    killed.close()
+    resumed = SummaryWriter(str(tmp_path), purge_step=10_000, filename_suffix=".b")
+    for step in range(10_000, 20_000, 1000):
+        resumed.add_scalar("train/success_once", 1.0, step)
+    resumed.close()
+    steps, values = read_scalars(tmp_path, "train/success_once")
+    assert steps.tolist() == list(range(0, 20_000, 1000))
+    assert values.tolist() == [0.0] * 10 + [1.0] * 10
 
 
 def test_plot_draws_earlier_curves_beside_runs(tmp_path, capsys):
