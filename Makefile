@@ -92,7 +92,8 @@ train: setup $(BC)/done
 # as `make train`'s PPO step, from random weights: plain PPO, and PPO with the BC loss on
 # demonstrations of the same expert keeping 0.25 m from obstacles (the set `runs/bc_c25` was
 # cloned from; over an hour each on 2 cores: evaluations of a policy that does not dock yet run
-# near 1000 steps an episode); then Fig. 5 of the three runs
+# near 1000 steps an episode); then Fig. 5 of the three runs and the paper's evaluation of
+# PPO + BC on 200 tasks each, with two obstacles and without (~20 min each)
 C25_DEMOS := data/demos/c25_free.npz data/demos/c25_obstacles2.npz data/demos/c25_obstacles2_b.npz
 SPARSE := --reward sparse --detection-memory --laser-memory --near-range-m 1.5 --obstacles 2 \
 	--no-curriculum --total-timesteps 120000 --eval-every 30 --eval-episodes 8
@@ -114,6 +115,10 @@ baselines: setup $(C25_DEMOS)
 	$(PY) -m mani_dock.plot runs/ppo_sparse_lm runs/ppo_bc_c25 $(RUN) \
 		--labels "PPO (sparse)" "PPO + BC (sparse)" "BC, then PPO + BC (shaped)" \
 		--out results/fig5_sd.png > results/fig5_sd.json
+	$(PY) -m mani_dock.evaluate --checkpoint runs/ppo_bc_c25/policy.pt --episodes 200 --seed 100000 \
+		--obstacles 2 --workers 2 --out results/eval/make_baselines_ppo_bc_obstacles2
+	$(PY) -m mani_dock.evaluate --checkpoint runs/ppo_bc_c25/policy.pt --episodes 200 --seed 100000 \
+		--workers 2 --out results/eval/make_baselines_ppo_bc
 
 bench: setup
 	$(PY) scripts/bench_env.py
