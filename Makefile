@@ -97,6 +97,8 @@ train: setup $(BC)/done
 C25_DEMOS := data/demos/c25_free.npz data/demos/c25_obstacles2.npz data/demos/c25_obstacles2_b.npz
 SPARSE := --reward sparse --detection-memory --laser-memory --near-range-m 1.5 --obstacles 2 \
 	--no-curriculum --total-timesteps 120000 --eval-every 30 --eval-episodes 8
+EVAL_BC := $(PY) -m mani_dock.evaluate --checkpoint runs/ppo_bc_c25/policy.pt --episodes 200 \
+	--seed 100000 --workers 2
 
 data/demos/c25_free.npz: | setup
 	$(EXPERT) --detour-left --clearance 0.25 --episodes 300 --seed 60000 --record $@
@@ -115,10 +117,8 @@ baselines: setup $(C25_DEMOS)
 	$(PY) -m mani_dock.plot runs/ppo_sparse_lm runs/ppo_bc_c25 $(RUN) \
 		--labels "PPO (sparse)" "PPO + BC (sparse)" "BC, then PPO + BC (shaped)" \
 		--out results/fig5_sd.png > results/fig5_sd.json
-	$(PY) -m mani_dock.evaluate --checkpoint runs/ppo_bc_c25/policy.pt --episodes 200 --seed 100000 \
-		--obstacles 2 --workers 2 --out results/eval/make_baselines_ppo_bc_obstacles2
-	$(PY) -m mani_dock.evaluate --checkpoint runs/ppo_bc_c25/policy.pt --episodes 200 --seed 100000 \
-		--workers 2 --out results/eval/make_baselines_ppo_bc
+	$(EVAL_BC) --obstacles 2 --out results/eval/make_baselines_ppo_bc_obstacles2
+	$(EVAL_BC) --out results/eval/make_baselines_ppo_bc
 
 bench: setup
 	$(PY) scripts/bench_env.py
