@@ -43,6 +43,7 @@ from mani_dock.paths import SHIPPED_DETECTOR
 from mani_dock.perception.coco import write_json_atomic
 from mani_dock.runs import file_digest
 from mani_dock.task.dock_env import CONTROL_FREQ
+from mani_dock.task.shield import LaserShield
 
 
 @dataclass
@@ -62,6 +63,9 @@ class Args:
     """who finds the pattern for ppo and align-and-drive (the expert needs none)"""
     detector_checkpoint: Path = SHIPPED_DETECTOR
     """the fine-tuned detector, for --detector model"""
+    shield: bool = False
+    """drive through the laser safety shield (`mani_dock.task.shield.LaserShield`), which slows
+    forward commands that would hit what the laser sees"""
     furniture: int = 6
     time_limit_s: float = 100.0
     """seconds per task (the paper's 100 s)"""
@@ -92,7 +96,8 @@ def _check(args: Args) -> Path:
     name = "expert" if args.policy == "expert" else f"{args.policy}_{args.detector}"
     if args.policy == "ppo" and args.checkpoint is not None:
         name = f"{Path(args.checkpoint).stem}_{args.detector}"
-    return args.out or Path("results/eval") / f"{name}_obstacles{args.obstacles}"
+    shield = "_shield" if args.shield else ""
+    return args.out or Path("results/eval") / f"{name}{shield}_obstacles{args.obstacles}"
 
 
 def _config(args: Args) -> dict:
@@ -102,6 +107,8 @@ def _config(args: Args) -> dict:
     config = {k: str(getattr(args, k)) for k in keys}
     if args.policy == "expert":
         config["detector"] = "none"
+    if args.shield:  # only then: folders from before the option stay resumable
+        config["shield"] = "True"
     if args.checkpoint is not None:
         config["checkpoint_sha256"] = file_digest(args.checkpoint)
     if args.detector == "model":
@@ -126,12 +133,13 @@ def make_env(args: Args, policy, out: Path, detector: str) -> gym.Env:
         lidar_pooling=getattr(policy, "lidar_pooling", EnvConfig.lidar_pooling),
         laser_memory=getattr(policy, "laser_memory", False),
         video_dir=str(out / "videos") if args.videos else None,
+        shield=args.shield,
     )
     if policy.flat:
         return _dock_env(config, **kwargs)
     if args.videos:
         raise SystemExit("--videos is supported for --policy ppo")
-    return gym.make(
+    env = gym.make(
         "MobileDock-v1",
         obs_mode=policy.obs_mode,
         obstacles=args.obstacles,
@@ -140,6 +148,7 @@ def make_env(args: Args, policy, out: Path, detector: str) -> gym.Env:
         control_mode=policy.control_mode,
         **kwargs,
     )
+    return LaserShield(env) if args.shield else env
 
 
 def run_task(env: gym.Env, policy, episode: int, seed: int) -> dict:

@@ -143,3 +143,18 @@ def test_bad_options_fail_before_any_work(tmp_path):
         missing = bad.with_name("x.pt")
         main(Args(policy="align-and-drive", detector="model", detector_checkpoint=missing))
     assert not (tmp_path / "a").exists()
+
+
+def test_a_shielded_evaluation_is_its_own_evaluation(tmp_path):
+    root = Path(__file__).resolve().parents[1]
+    base = dict(
+        checkpoint=root / "models/bc_sd.pt",
+        episodes=1,
+        time_limit_s=1.0,
+        obstacles=2,
+        out=tmp_path / "s",
+    )
+    summary = main(Args(**base, shield=True))
+    assert summary["shield"] == "True" and summary["episodes"] == 1
+    with pytest.raises(SystemExit, match="another evaluation"):
+        main(Args(**base))

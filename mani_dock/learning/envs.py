@@ -38,6 +38,8 @@ class EnvConfig:
     """how laser beams read the scan: "min" of their sector or "interpolate" along the ray"""
     laser_memory: bool = False
     """add the last seconds of scans, read all round the base (MobileDock-v1's option)"""
+    shield: bool = False
+    """slow forward commands that would hit what the laser sees (`mani_dock.task.shield`)"""
     env_kwargs: dict = field(default_factory=dict)
     worker_threads: int = 1
     """torch threads in each CPU env process (0: torch's default, one per core)"""
@@ -82,6 +84,7 @@ def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
 
     import mani_dock  # noqa: F401  (also inside worker processes)
     from mani_dock.task.actions import DiscreteDockActions
+    from mani_dock.task.shield import LaserShield
 
     if config.video_dir is not None:
         make_kwargs["render_mode"] = "rgb_array"
@@ -98,6 +101,8 @@ def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
         **make_kwargs,
         **config.env_kwargs,
     )
+    if config.shield:
+        env = LaserShield(env)  # on the env itself: it reads the scan in the dict observations
     if config.video_dir is not None:
         env = RecordEpisode(env, config.video_dir, save_trajectory=False, video_fps=10)
     env = FlattenRGBDObservationWrapper(env, rgb=True, depth=False, state=True)

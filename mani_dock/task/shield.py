@@ -1,0 +1,244 @@
+"""A laser safety shield for any driver of MobileDock-v1: when the command asked for would bring
+the round base, driven along its arc for a short horizon, against what the laser has seen, it
+drives the nearest command that does not: a little more turn or a little less speed, at worst
+turning in place (a round base turning in place cannot hit anything).
+
+    env = LaserShield(gym.make("MobileDock-v1", obs_mode="rgb", obstacles=2))
+
+It reads only the robot's own sensors: the scans, kept by odometry in a local map while within
+2 m (`ScanMemory`: an obstacle just passed leaves the laser's front half but can still be hit by
+the base's side), and the detected pattern, so a shielded policy stays a policy without
+privileged state. Near the station (the pattern fills `docking_fill` of its docked view or
+more) it stands aside: docking means touching the station, and the final lane is kept free of
+obstacles. Reversing is not checked:
+the laser sees only the front half.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import torch
+
+from mani_dock.task.robot import Giraff
+
+SPEED_SCALES = (1.0, 0.75, 0.5, 0.25, 0.0)  # fractions of the commanded speed tried
+TURN_OFFSETS = (0.0, 0.25, -0.25, 0.5, -0.5, 1.0, -1.0, 1.5, -1.5)  # rad/s added, left first
+
+
+def arc_positions(v: torch.Tensor, omega: torch.Tensor, times: torch.Tensor) -> torch.Tensor:
+    """(..., T, 2): where a unicycle starting at the origin facing +x is after each of `times`
+    (T,) seconds at constant forward speed `v` and yaw rate `omega` (both (...))."""
+    v, omega = v[..., None], omega[..., None]
+    heading = omega * times
+    turning = omega.abs() > 1e-6
+    safe_omega = torch.where(turning, omega, torch.ones_like(omega))
+    x = torch.where(turning, v * torch.sin(heading) / safe_omega, v * times)
+    y = torch.where(turning, v * (1 - torch.cos(heading)) / safe_omega, torch.zeros_like(x))
+    return torch.stack([x, y], -1)
+
+
+def scan_points(ranges: torch.Tensor, angles: torch.Tensor, laser_x: float, max_range: float):
+    """(B, beams, 2) the laser's returns in the base frame (x forward); beams at `max_range`
+    (nothing seen) are sent far away."""
+    far = ranges >= max_range - 1e-3
+    r = torch.where(far, torch.full_like(ranges, 1e3), ranges)
+    return torch.stack([laser_x + r * torch.cos(angles), r * torch.sin(angles)], -1)
+
+
+def to_world(points: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
+    """(B, P, 2) base-frame points to the world frame of `pose` (B, 3: x, y, yaw)."""
+    c, s = torch.cos(pose[:, 2:3]), torch.sin(pose[:, 2:3])
+    x, y = points[..., 0], points[..., 1]
+    return torch.stack([c * x - s * y, s * x + c * y], -1) + pose[:, None, :2]
+
+
+def to_base(points: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
+    """(B, P, 2) world points in the base frame of `pose` (B, 3)."""
+    c, s = torch.cos(pose[:, 2:3]), torch.sin(pose[:, 2:3])
+    d = points - pose[:, None, :2]
+    return torch.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+
+
+def clearance_along(points: torch.Tensor, path: torch.Tensor, radius: float) -> torch.Tensor:
+    """(B, S, T): the gap between a disc of `radius` at each of `path`'s (B, S, T, 2) positions
+    and the nearest of `points` (B, P, 2)."""
+    b, c, t, _ = path.shape
+    gaps = torch.cdist(
+        path.reshape(b, c * t, 2), points, compute_mode="donot_use_mm_for_euclid_dist"
+    )
+    return gaps.min(-1).values.reshape(b, c, t) - radius
+
+
+def shielded_command(
+    points: torch.Tensor,
+    v: torch.Tensor,
+    omega: torch.Tensor,
+    radius: float = Giraff.base_radius,
+    horizon_s: float = 0.8,
+    dt: float = 0.1,
+    margin: float = 0.02,
+    max_yaw_rate: float = Giraff.max_yaw_rate,
+    nearest: int = 256,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """((B,), (B,)): the command nearest to (`v`, `omega`) whose arc keeps the base at least
+    `margin` from every point (B, P, 2, base frame) for `horizon_s`, or, already closer, no
+    closer than it is now. Tried: `SPEED_SCALES` of `v` with `omega` plus `TURN_OFFSETS`, at a
+    cost of the speed given up plus the turn added (both in fractions of their range), ties to
+    the left; turning in place with `omega` always qualifies. Reverse commands pass unchanged."""
+    b = v.shape[0]
+    scales = torch.tensor(SPEED_SCALES, dtype=v.dtype, device=v.device)
+    offsets = torch.tensor(TURN_OFFSETS, dtype=v.dtype, device=v.device)
+    cand_v = (v[:, None, None] * scales[None, :, None]).expand(b, len(scales), len(offsets))
+    cand_w = (omega[:, None, None] + offsets).clamp(-max_yaw_rate, max_yaw_rate)
+    cand_w = cand_w.expand(b, len(scales), len(offsets))
+    cost = (1 - scales)[None, :, None] + (cand_w - omega[:, None, None]).abs() / max_yaw_rate
+    cand_v, cand_w, cost = cand_v.reshape(b, -1), cand_w.reshape(b, -1), cost.reshape(b, -1)
+    # only the points the base could reach within the horizon matter
+    reach = torch.linalg.norm(points, dim=-1)
+    points = points.gather(
+        1,
+        reach.topk(min(nearest, points.shape[1]), largest=False)
+        .indices[..., None]
+        .expand(-1, -1, 2),
+    )
+    times = torch.arange(1, round(horizon_s / dt) + 1, dtype=v.dtype, device=v.device) * dt
+    ahead = clearance_along(points, arc_positions(cand_v, cand_w, times), radius).min(-1).values
+    now = clearance_along(points, torch.zeros(b, 1, 1, 2, dtype=v.dtype), radius)[:, 0, 0]
+    ok = ahead >= torch.minimum(now, torch.full_like(now, margin))[:, None] - 1e-6
+    stop = (len(scales) - 1) * len(offsets) + TURN_OFFSETS.index(0.0)
+    ok[:, stop] = True  # turning in place as asked
+    best = cost.masked_fill(~ok, math.inf).argmin(1)[:, None]  # the first of equal costs
+    safe_v, safe_w = cand_v.gather(1, best)[:, 0], cand_w.gather(1, best)[:, 0]
+    forward = v > 0
+    return torch.where(forward, safe_v, v), torch.where(forward, safe_w, omega)
+
+
+class ScanMemory:
+    """The laser returns seen near the base, kept in the world frame (by odometry) for as long
+    as they stay within `keep_m` of it: a local map, so an obstacle passed, or one seen once and
+    then stood beside for a long time, is still there. Batched over envs: (B, capacity) points,
+    a new return only stored `spacing_m` or farther from every kept one, over the kept point
+    farthest from the base."""
+
+    def __init__(
+        self, num_envs: int, capacity: int = 2048, keep_m: float = 2.0, spacing_m: float = 0.03
+    ):
+        self.keep_m, self.spacing_m = keep_m, spacing_m
+        self.points = torch.zeros(num_envs, capacity, 2)
+        self.valid = torch.zeros(num_envs, capacity, dtype=torch.bool)
+
+    def forget(self, env_idx: torch.Tensor | None = None) -> None:
+        if env_idx is None:
+            self.valid[:] = False
+        else:
+            self.valid[torch.as_tensor(env_idx, dtype=torch.long).cpu()] = False
+
+    def add(self, world_points: torch.Tensor, pose: torch.Tensor) -> None:
+        """Store the new returns (B, P, 2, world frame) seen from `pose` (B, 3)."""
+        base = pose[:, None, :2]
+        self.valid &= torch.linalg.norm(self.points - base, dim=-1) < self.keep_m
+        near = torch.linalg.norm(world_points - base, dim=-1) < self.keep_m
+        gaps = (
+            torch.cdist(world_points, self.points, compute_mode="donot_use_mm_for_euclid_dist")
+            .masked_fill(~self.valid[:, None], math.inf)
+            .min(-1)
+            .values
+        )
+        novel = near & (gaps >= self.spacing_m)
+        distance = torch.linalg.norm(self.points - base, dim=-1).masked_fill(~self.valid, math.inf)
+        slots = distance.topk(world_points.shape[1], dim=1).indices  # invalid ones first
+        old = self.points.gather(1, slots[..., None].expand(-1, -1, 2))
+        self.points.scatter_(
+            1, slots[..., None].expand(-1, -1, 2), torch.where(novel[..., None], world_points, old)
+        )
+        self.valid.scatter_(1, slots, novel | self.valid.gather(1, slots))
+
+    def in_base_frame(self, pose: torch.Tensor) -> torch.Tensor:
+        """(B, capacity, 2) the kept points in the base frame of `pose`; the empty slots far."""
+        far = torch.full_like(self.points, 1e3)
+        return to_base(torch.where(self.valid[..., None], self.points, far), pose)
+
+
+class LaserShield(gym.Wrapper):
+    """Wraps MobileDock-v1 (the base env or a wrapper keeping its dict observations): each
+    action's speed and turn pass through `shielded_command` on the remembered scans.
+    `interventions` counts the steps it slowed since each env's last reset."""
+
+    def __init__(
+        self,
+        env: gym.Env,
+        horizon_s: float = 0.8,
+        margin: float = 0.02,
+        docking_fill: float = 0.3,
+    ):
+        super().__init__(env)
+        u = env.unwrapped
+        self.horizon_s, self.margin, self.docking_fill = horizon_s, margin, docking_fill
+        self.memory = ScanMemory(u.num_envs)
+        self._angles = torch.as_tensor(u.lidar.beam_angles(), dtype=torch.float32)
+        self._laser_x: float | None = None  # the laser's distance ahead of the base's centre
+        self._max_range = float(u.lidar.max_range)
+        self._max_fill = u.max_pattern_area / (u.head_camera.width * u.head_camera.height)
+        self._obs = None
+        self.interventions = torch.zeros(u.num_envs, dtype=torch.int64)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        env_idx = (kwargs.get("options") or {}).get("env_idx")  # ManiSkill's partial reset
+        self.memory.forget(env_idx)
+        if env_idx is None:
+            self.interventions.zero_()
+        else:
+            self.interventions[torch.as_tensor(env_idx, dtype=torch.long).cpu()] = 0
+        if self._laser_x is None:
+            agent = self.env.unwrapped.agent
+            base = agent.base_pose_2d[0].cpu()
+            offset = agent.laser_link.pose.p[0, :2].cpu() - base[:2]
+            self._laser_x = float(offset[0] * torch.cos(base[2]) + offset[1] * torch.sin(base[2]))
+        self._remember(obs)
+        return obs, info
+
+    def step(self, action):
+        action = self.shield(action)
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._remember(obs)
+        return obs, reward, terminated, truncated, info
+
+    def _pose(self) -> torch.Tensor:
+        return self.env.unwrapped.agent.base_pose_2d.float().cpu()
+
+    def _remember(self, obs) -> None:
+        """Keep the observation and add its scan to the memory."""
+        self._obs = obs
+        ranges = torch.as_tensor(obs["extra"]["lidar"], dtype=torch.float32).cpu()
+        pose = self._pose()
+        self.memory.add(
+            to_world(scan_points(ranges, self._angles, self._laser_x, self._max_range), pose), pose
+        )
+
+    def shield(self, action):
+        extra = self._obs["extra"]
+        a = torch.as_tensor(action)
+        command = a.reshape(-1, a.shape[-1]).float().cpu()
+        points = self.memory.in_base_frame(self._pose())
+        safe_v, safe_w = shielded_command(
+            points, command[:, 0], command[:, 1], horizon_s=self.horizon_s, margin=self.margin
+        )
+        if "detection" in extra:
+            det = torch.as_tensor(extra["detection"], dtype=torch.float32).cpu()
+            docking = det[:, 0] > 0.5
+            docking &= det[:, 3] * det[:, 4] / self._max_fill >= self.docking_fill
+            safe_v = torch.where(docking, command[:, 0], safe_v)
+            safe_w = torch.where(docking, command[:, 1], safe_w)
+        changed = (safe_v != command[:, 0]) | (safe_w != command[:, 1])
+        if not changed.any():
+            return action
+        self.interventions += changed.to(self.interventions.dtype)
+        command = command.clone()
+        command[:, 0], command[:, 1] = safe_v, safe_w
+        command = command.reshape(a.shape).to(a.dtype)
+        if isinstance(action, torch.Tensor):
+            return command.to(action.device)
+        return command.numpy()

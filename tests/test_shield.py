@@ -1,0 +1,114 @@
+"""The laser safety shield: its geometry alone, then wrapped round MobileDock-v1."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from mani_dock.task.robot import Giraff
+from mani_dock.task.shield import (
+    LaserShield,
+    ScanMemory,
+    arc_positions,
+    scan_points,
+    shielded_command,
+)
+
+
+def test_arc_positions_straight_and_quarter_turn():
+    times = torch.tensor([1.0, 2.0])
+    straight = arc_positions(torch.tensor([0.5]), torch.tensor([0.0]), times)
+    assert torch.allclose(straight[0], torch.tensor([[0.5, 0.0], [1.0, 0.0]]))
+    # a quarter circle of radius 1 to the left ends at (1, 1)
+    quarter = arc_positions(torch.tensor([math.pi / 2]), torch.tensor([math.pi / 2]), times[:1])
+    assert torch.allclose(quarter[0, 0], torch.tensor([1.0, 1.0]), atol=1e-6)
+
+
+def test_scan_points_put_returns_ahead_of_the_laser_and_drop_empty_beams():
+    angles = torch.tensor([-math.pi / 2, 0.0, math.pi / 2])
+    points = scan_points(torch.tensor([[1.0, 2.0, 8.0]]), angles, 0.25, 8.0)
+    assert torch.allclose(points[0, :2], torch.tensor([[0.25, -1.0], [2.25, 0.0]]), atol=1e-6)
+    assert points[0, 2].norm() > 100  # nothing seen: far away
+
+
+def wall_ahead(distance: float) -> torch.Tensor:
+    """(1, 41, 2) points of a wall across the way, `distance` ahead of the base's centre."""
+    return torch.stack([torch.full((41,), distance), torch.linspace(-2, 2, 41)], 1)[None]
+
+
+def command(points, v, omega):
+    safe_v, safe_w = shielded_command(points, torch.tensor([v]), torch.tensor([omega]))
+    return float(safe_v), float(safe_w)
+
+
+def test_a_clear_way_keeps_the_command():
+    assert command(wall_ahead(3.0), 0.5, 0.2) == pytest.approx((0.5, 0.2))
+
+
+def test_a_wall_ahead_is_avoided_by_turning_or_slowing_never_by_reaching_it():
+    r = Giraff.base_radius
+    v, w = command(wall_ahead(r + 0.3), 0.5, 0.0)
+    assert (v, w) != (0.5, 0.0)
+    # the chosen arc stays 2 cm clear of the wall for 0.8 s
+    path = arc_positions(torch.tensor([v]), torch.tensor([w]), torch.linspace(0.1, 0.8, 8))
+    assert float(path[0, :, 0].max()) <= 0.3 - 0.02 + 1e-5
+    # against it, only turning in place is left; reversing is never touched
+    assert command(wall_ahead(r + 0.01), 0.5, 1.0) == (0.0, 1.0)
+    assert command(wall_ahead(r + 0.01), -0.2, 0.0) == pytest.approx((-0.2, 0.0))
+
+
+def test_an_obstacle_ahead_right_is_passed_by_turning_left():
+    # a post 0.3 m ahead of the base, 0.1 m right of the way: the nearest safe command turns left
+    post = torch.tensor([[[0.3 + Giraff.base_radius, -0.1]]])
+    v, w = command(post, 0.5, 0.0)
+    assert v > 0 and w > 0
+
+
+def test_moving_away_from_a_close_side_wall_is_allowed():
+    # a wall 2 cm to the left: driving ahead while turning right opens the gap
+    wall_left = torch.stack([torch.linspace(-2, 2, 41), torch.full((41,), 0.27)], 1)[None]
+    assert command(wall_left, 0.3, -1.0) == pytest.approx((0.3, -1.0))
+    v, w = command(wall_left, 0.3, 1.0)
+    assert w < 1.0  # turning into it is not kept as asked
+
+
+def test_the_memory_keeps_returns_while_near_and_forgets_them_far_away():
+    memory = ScanMemory(num_envs=2, capacity=64)
+    home = torch.zeros(2, 3)
+    leg = torch.tensor([[[0.3, 0.2]], [[5.0, 0.0]]])  # the second is beyond 2 m
+    memory.add(leg, home)
+    for _ in range(300):  # standing still, seeing nothing new: still remembered
+        memory.add(torch.full((2, 1, 2), 1e3), home)
+    kept = memory.in_base_frame(home)
+    assert torch.linalg.norm(kept[0] - leg[0], dim=-1).min() < 1e-6
+    assert torch.linalg.norm(kept[1], dim=-1).min() > 100
+    # the same return seen again is not stored twice
+    memory.add(leg[:1].expand(2, 1, 2), home)
+    assert int(memory.valid[0].sum()) == 1
+    # driven 3 m away it is forgotten; a reset of one env forgets only that env
+    memory.add(torch.full((2, 1, 2), 1e3), torch.tensor([[3.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    assert not memory.valid[0].any() and memory.valid[1].any()
+    memory.forget(torch.tensor([1]))
+    assert not memory.valid.any()
+
+
+def test_the_shielded_robot_drives_at_an_obstacle_without_crashing():
+    """Full speed straight ahead crashes into the obstacles of these starts; shielded, it stops."""
+    outcomes = {}
+    for shield in (False, True):
+        env = gym.make("MobileDock-v1", obs_mode="rgb", obstacles=2)
+        env = LaserShield(env) if shield else env
+        crashed = []
+        for seed in (1, 3):
+            env.reset(seed=seed)
+            for _ in range(50):
+                _, _, terminated, _, info = env.step(np.array([0.5, 0.0, 0.25], np.float32))
+                if bool(terminated):
+                    break
+            crashed.append(bool(info["fail"]))
+        outcomes[shield] = (crashed, int(env.get_wrapper_attr("interventions")[0]) if shield else 0)
+        env.close()
+    assert outcomes[False][0] == [True, True]
+    assert outcomes[True][0] == [False, False] and outcomes[True][1] > 0
