@@ -64,8 +64,10 @@ class Args:
     detector_checkpoint: Path = SHIPPED_DETECTOR
     """the fine-tuned detector, for --detector model"""
     shield: bool = False
-    """drive through the laser safety shield (`mani_dock.task.shield.LaserShield`), which slows
-    forward commands that would hit what the laser sees"""
+    """drive through the laser safety shield (`mani_dock.task.shield.LaserShield`): a command
+    that would hit what the laser has seen becomes the nearest one that does not"""
+    shield_margin: float = 0.01
+    """m the shield keeps between the base and what the laser has seen"""
     furniture: int = 6
     time_limit_s: float = 100.0
     """seconds per task (the paper's 100 s)"""
@@ -85,6 +87,8 @@ def _check(args: Args) -> Path:
         raise SystemExit(f"--time-limit-s must be in (0, 100], got {args.time_limit_s}")
     if args.obstacles < 0 or args.furniture < 0 or args.videos < 0:
         raise SystemExit("--obstacles, --furniture and --videos must be >= 0")
+    if not 0 <= args.shield_margin < 0.5:
+        raise SystemExit(f"--shield-margin must be in [0, 0.5) m, got {args.shield_margin}")
     if args.workers < 1:
         raise SystemExit(f"--workers must be >= 1, got {args.workers}")
     if args.workers > 1 and args.videos:
@@ -108,7 +112,7 @@ def _config(args: Args) -> dict:
     if args.policy == "expert":
         config["detector"] = "none"
     if args.shield:  # only then: folders from before the option stay resumable
-        config["shield"] = "True"
+        config["shield"] = f"margin {args.shield_margin} m"
     if args.checkpoint is not None:
         config["checkpoint_sha256"] = file_digest(args.checkpoint)
     if args.detector == "model":
@@ -134,6 +138,7 @@ def make_env(args: Args, policy, out: Path, detector: str) -> gym.Env:
         laser_memory=getattr(policy, "laser_memory", False),
         video_dir=str(out / "videos") if args.videos else None,
         shield=args.shield,
+        shield_margin=args.shield_margin,
     )
     if policy.flat:
         return _dock_env(config, **kwargs)
@@ -148,7 +153,7 @@ def make_env(args: Args, policy, out: Path, detector: str) -> gym.Env:
         control_mode=policy.control_mode,
         **kwargs,
     )
-    return LaserShield(env) if args.shield else env
+    return LaserShield(env, margin=args.shield_margin) if args.shield else env
 
 
 def run_task(env: gym.Env, policy, episode: int, seed: int) -> dict:

@@ -137,6 +137,8 @@ def test_bad_options_fail_before_any_work(tmp_path):
         main(Args(policy="expert", episodes=0, out=tmp_path / "a"))
     with pytest.raises(SystemExit, match="--workers"):
         main(Args(policy="expert", workers=0, out=tmp_path / "a"))
+    with pytest.raises(SystemExit, match="--shield-margin"):
+        main(Args(policy="expert", shield=True, shield_margin=-0.1, out=tmp_path / "a"))
     with pytest.raises(SystemExit, match="--workers 1"):
         main(Args(policy="expert", workers=2, videos=1, out=tmp_path / "a"))
     with pytest.raises(SystemExit, match="detector checkpoint"):
@@ -155,6 +157,6 @@ def test_a_shielded_evaluation_is_its_own_evaluation(tmp_path):
         out=tmp_path / "s",
     )
     summary = main(Args(**base, shield=True))
-    assert summary["shield"] == "True" and summary["episodes"] == 1
+    assert summary["shield"] == "margin 0.01 m" and summary["episodes"] == 1
     with pytest.raises(SystemExit, match="another evaluation"):
         main(Args(**base))

@@ -51,23 +51,22 @@ def test_a_wall_ahead_is_avoided_by_turning_or_slowing_never_by_reaching_it():
     r = Giraff.base_radius
     v, w = command(wall_ahead(r + 0.3), 0.5, 0.0)
     assert (v, w) != (0.5, 0.0)
-    # the chosen arc stays 2 cm clear of the wall for 0.8 s
+    # the chosen arc stays 1 cm clear of the wall for 0.8 s
     path = arc_positions(torch.tensor([v]), torch.tensor([w]), torch.linspace(0.1, 0.8, 8))
-    assert float(path[0, :, 0].max()) <= 0.3 - 0.02 + 1e-5
+    assert float(path[0, :, 0].max()) <= 0.3 - 0.01 + 1e-5
     # against it, only turning in place is left; reversing is never touched
     assert command(wall_ahead(r + 0.01), 0.5, 1.0) == (0.0, 1.0)
     assert command(wall_ahead(r + 0.01), -0.2, 0.0) == pytest.approx((-0.2, 0.0))
 
 
-def test_an_obstacle_ahead_right_is_passed_by_turning_left():
-    # a post 0.3 m ahead of the base, 0.1 m right of the way: the nearest safe command turns left
-    post = torch.tensor([[[0.3 + Giraff.base_radius, -0.1]]])
-    v, w = command(post, 0.5, 0.0)
-    assert v > 0 and w > 0
+def test_an_obstacle_ahead_on_one_side_is_passed_at_speed_by_turning_away():
+    # a post 0.5 m ahead of the centre, 0.2 m right of the way: a little left turn clears it
+    assert command(torch.tensor([[[0.5, -0.2]]]), 0.5, 0.0) == pytest.approx((0.5, 0.25))
+    assert command(torch.tensor([[[0.5, 0.2]]]), 0.5, 0.0) == pytest.approx((0.5, -0.25))
 
 
 def test_moving_away_from_a_close_side_wall_is_allowed():
-    # a wall 2 cm to the left: driving ahead while turning right opens the gap
+    # a wall 2 cm to the left (the margin is 1 cm): driving ahead while turning right opens the gap
     wall_left = torch.stack([torch.linspace(-2, 2, 41), torch.full((41,), 0.27)], 1)[None]
     assert command(wall_left, 0.3, -1.0) == pytest.approx((0.3, -1.0))
     v, w = command(wall_left, 0.3, 1.0)

@@ -39,7 +39,10 @@ class EnvConfig:
     laser_memory: bool = False
     """add the last seconds of scans, read all round the base (MobileDock-v1's option)"""
     shield: bool = False
-    """slow forward commands that would hit what the laser sees (`mani_dock.task.shield`)"""
+    """drive the nearest command that keeps clear of what the laser has seen
+    (`mani_dock.task.shield.LaserShield`)"""
+    shield_margin: float = 0.01
+    """m the shield keeps between the base and what the laser has seen"""
     env_kwargs: dict = field(default_factory=dict)
     worker_threads: int = 1
     """torch threads in each CPU env process (0: torch's default, one per core)"""
@@ -102,7 +105,9 @@ def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
         **config.env_kwargs,
     )
     if config.shield:
-        env = LaserShield(env)  # on the env itself: it reads the scan in the dict observations
+        env = LaserShield(
+            env, margin=config.shield_margin
+        )  # on the env itself: it reads the scan in the dict observations
     if config.video_dir is not None:
         env = RecordEpisode(env, config.video_dir, save_trajectory=False, video_fps=10)
     env = FlattenRGBDObservationWrapper(env, rgb=True, depth=False, state=True)

@@ -78,7 +78,7 @@ def shielded_command(
     radius: float = Giraff.base_radius,
     horizon_s: float = 0.8,
     dt: float = 0.1,
-    margin: float = 0.02,
+    margin: float = 0.01,
     max_yaw_rate: float = Giraff.max_yaw_rate,
     nearest: int = 256,
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -170,7 +170,7 @@ class LaserShield(gym.Wrapper):
         self,
         env: gym.Env,
         horizon_s: float = 0.8,
-        margin: float = 0.02,
+        margin: float = 0.01,
         docking_fill: float = 0.3,
     ):
         super().__init__(env)
