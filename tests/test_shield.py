@@ -111,3 +111,14 @@ def test_the_shielded_robot_drives_at_an_obstacle_without_crashing():
         env.close()
     assert outcomes[False][0] == [True, True]
     assert outcomes[True][0] == [False, False] and outcomes[True][1] > 0
+
+
+def test_new_returns_fill_the_free_slots_before_replacing_kept_ones():
+    memory = ScanMemory(num_envs=1, capacity=6, spacing_m=0.01)
+    home = torch.zeros(1, 3)
+    kept = torch.tensor([[[0.1, 0.0], [0.2, 0.0], [0.3, 0.0], [0.4, 0.0]]])
+    memory.add(kept, home)
+    # one new return last among old ones: two slots are free, nothing kept is lost
+    memory.add(torch.tensor([[[0.1, 0.0], [0.2, 0.0], [0.3, 0.0], [0.5, 0.5]]]), home)
+    assert int(memory.valid.sum()) == 5
+

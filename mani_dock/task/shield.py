@@ -91,9 +91,12 @@ def shielded_command(
     scales = torch.tensor(SPEED_SCALES, dtype=v.dtype, device=v.device)
     offsets = torch.tensor(TURN_OFFSETS, dtype=v.dtype, device=v.device)
     cand_v = (v[:, None, None] * scales[None, :, None]).expand(b, len(scales), len(offsets))
-    cand_w = (omega[:, None, None] + offsets).clamp(-max_yaw_rate, max_yaw_rate)
-    cand_w = cand_w.expand(b, len(scales), len(offsets))
-    cost = (1 - scales)[None, :, None] + (cand_w - omega[:, None, None]).abs() / max_yaw_rate
+    # the offsets themselves kept within the yaw limits, so equal turns cost exactly the same
+    turn = torch.maximum(
+        torch.minimum(offsets, max_yaw_rate - omega[:, None]), -max_yaw_rate - omega[:, None]
+    )[:, None, :]
+    cand_w = (omega[:, None, None] + turn).expand(b, len(scales), len(offsets))
+    cost = (1 - scales)[None, :, None] + turn.abs() / max_yaw_rate
     cand_v, cand_w, cost = cand_v.reshape(b, -1), cand_w.reshape(b, -1), cost.reshape(b, -1)
     # only the points the base could reach within the horizon matter
     reach = torch.linalg.norm(points, dim=-1)
@@ -105,12 +108,14 @@ def shielded_command(
     )
     times = torch.arange(1, round(horizon_s / dt) + 1, dtype=v.dtype, device=v.device) * dt
     ahead = clearance_along(points, arc_positions(cand_v, cand_w, times), radius).min(-1).values
-    now = clearance_along(points, torch.zeros(b, 1, 1, 2, dtype=v.dtype), radius)[:, 0, 0]
+    origin = torch.zeros(b, 1, 1, 2, dtype=v.dtype, device=v.device)
+    now = clearance_along(points, origin, radius)[:, 0, 0]
     ok = ahead >= torch.minimum(now, torch.full_like(now, margin))[:, None] - 1e-6
     stop = (len(scales) - 1) * len(offsets) + TURN_OFFSETS.index(0.0)
     ok[:, stop] = True  # turning in place as asked
     best = cost.masked_fill(~ok, math.inf).argmin(1)[:, None]  # the first of equal costs
     safe_v, safe_w = cand_v.gather(1, best)[:, 0], cand_w.gather(1, best)[:, 0]
+    safe_w = torch.where(best[:, 0] == 0, omega, safe_w)  # a clear way: the command as it was
     forward = v > 0
     return torch.where(forward, safe_v, v), torch.where(forward, safe_w, omega)
 
@@ -147,6 +152,10 @@ class ScanMemory:
             .values
         )
         novel = near & (gaps >= self.spacing_m)
+        # the new returns first, so they take the free (then the farthest) slots in order
+        order = (~novel).to(torch.uint8).argsort(dim=1, stable=True)
+        world_points = world_points.gather(1, order[..., None].expand(-1, -1, 2))
+        novel = novel.gather(1, order)
         distance = torch.linalg.norm(self.points - base, dim=-1).masked_fill(~self.valid, math.inf)
         slots = distance.topk(world_points.shape[1], dim=1).indices  # invalid ones first
         old = self.points.gather(1, slots[..., None].expand(-1, -1, 2))
