@@ -12,7 +12,6 @@ from mani_dock.task.shield import (
     LaserShield,
     ScanMemory,
     arc_positions,
-    scan_points,
     shielded_command,
 )
 
@@ -26,11 +25,13 @@ def test_arc_positions_straight_and_quarter_turn():
     assert torch.allclose(quarter[0, 0], torch.tensor([1.0, 1.0]), atol=1e-6)
 
 
-def test_scan_points_put_returns_ahead_of_the_laser_and_drop_empty_beams():
-    angles = torch.tensor([-math.pi / 2, 0.0, math.pi / 2])
-    points = scan_points(torch.tensor([[1.0, 2.0, 8.0]]), angles, 0.25, 8.0)
-    assert torch.allclose(points[0, :2], torch.tensor([[0.25, -1.0], [2.25, 0.0]]), atol=1e-6)
-    assert points[0, 2].norm() > 100  # nothing seen: far away
+def test_the_memory_stores_only_beams_that_saw_something():
+    memory = ScanMemory(num_envs=1, capacity=8)
+    points = torch.tensor([[[0.5, 0.0], [0.0, 0.5]]])
+    memory.add(points, torch.zeros(1, 3), seen=torch.tensor([[True, False]]))
+    assert int(memory.valid.sum()) == 1
+    kept = memory.in_base_frame(torch.zeros(1, 3))
+    assert torch.linalg.norm(kept[0] - points[0, 0], dim=-1).min() < 1e-6
 
 
 def wall_ahead(distance: float) -> torch.Tensor:
@@ -121,4 +122,3 @@ def test_new_returns_fill_the_free_slots_before_replacing_kept_ones():
     # one new return last among old ones: two slots are free, nothing kept is lost
     memory.add(torch.tensor([[[0.1, 0.0], [0.2, 0.0], [0.3, 0.0], [0.5, 0.5]]]), home)
     assert int(memory.valid.sum()) == 5
-

@@ -37,10 +37,11 @@ def dock_errors(
 
 
 def world_to_robot(points_xy: torch.Tensor, robot_pose_2d: torch.Tensor) -> torch.Tensor:
-    """Express world points (N, 2) in the robot's frame given its (N, 3) x, y, yaw."""
-    d = points_xy - robot_pose_2d[:, :2]
-    c, s = torch.cos(robot_pose_2d[:, 2]), torch.sin(robot_pose_2d[:, 2])
-    return torch.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], dim=-1)
+    """Express world points (N, 2) or (N, P, 2) in the robot's frame given its (N, 3) x, y, yaw."""
+    pose = robot_pose_2d.reshape(len(robot_pose_2d), *[1] * (points_xy.dim() - 2), 3)
+    d = points_xy - pose[..., :2]
+    c, s = torch.cos(pose[..., 2]), torch.sin(pose[..., 2])
+    return torch.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], dim=-1)
 
 
 def sample_start_poses(

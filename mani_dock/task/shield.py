@@ -21,6 +21,8 @@ import math
 import gymnasium as gym
 import torch
 
+from mani_dock.task import laser_memory
+from mani_dock.task.geometry import world_to_robot
 from mani_dock.task.robot import Giraff
 
 SPEED_SCALES = (1.0, 0.75, 0.5, 0.25, 0.0)  # fractions of the commanded speed tried
@@ -37,28 +39,6 @@ def arc_positions(v: torch.Tensor, omega: torch.Tensor, times: torch.Tensor) -> 
     x = torch.where(turning, v * torch.sin(heading) / safe_omega, v * times)
     y = torch.where(turning, v * (1 - torch.cos(heading)) / safe_omega, torch.zeros_like(x))
     return torch.stack([x, y], -1)
-
-
-def scan_points(ranges: torch.Tensor, angles: torch.Tensor, laser_x: float, max_range: float):
-    """(B, beams, 2) the laser's returns in the base frame (x forward); beams at `max_range`
-    (nothing seen) are sent far away."""
-    far = ranges >= max_range - 1e-3
-    r = torch.where(far, torch.full_like(ranges, 1e3), ranges)
-    return torch.stack([laser_x + r * torch.cos(angles), r * torch.sin(angles)], -1)
-
-
-def to_world(points: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
-    """(B, P, 2) base-frame points to the world frame of `pose` (B, 3: x, y, yaw)."""
-    c, s = torch.cos(pose[:, 2:3]), torch.sin(pose[:, 2:3])
-    x, y = points[..., 0], points[..., 1]
-    return torch.stack([c * x - s * y, s * x + c * y], -1) + pose[:, None, :2]
-
-
-def to_base(points: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
-    """(B, P, 2) world points in the base frame of `pose` (B, 3)."""
-    c, s = torch.cos(pose[:, 2:3]), torch.sin(pose[:, 2:3])
-    d = points - pose[:, None, :2]
-    return torch.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
 
 
 def clearance_along(points: torch.Tensor, path: torch.Tensor, radius: float) -> torch.Tensor:
@@ -140,11 +120,14 @@ class ScanMemory:
         else:
             self.valid[torch.as_tensor(env_idx, dtype=torch.long).cpu()] = False
 
-    def add(self, world_points: torch.Tensor, pose: torch.Tensor) -> None:
-        """Store the new returns (B, P, 2, world frame) seen from `pose` (B, 3)."""
+    def add(self, world_points: torch.Tensor, pose: torch.Tensor, seen=None) -> None:
+        """Store the new returns (B, P, 2, world frame) seen from `pose` (B, 3); `seen` (B, P)
+        marks the real ones (a beam at its maximum range saw nothing)."""
         base = pose[:, None, :2]
         self.valid &= torch.linalg.norm(self.points - base, dim=-1) < self.keep_m
         near = torch.linalg.norm(world_points - base, dim=-1) < self.keep_m
+        if seen is not None:
+            near &= seen
         gaps = (
             torch.cdist(world_points, self.points, compute_mode="donot_use_mm_for_euclid_dist")
             .masked_fill(~self.valid[:, None], math.inf)
@@ -167,7 +150,7 @@ class ScanMemory:
     def in_base_frame(self, pose: torch.Tensor) -> torch.Tensor:
         """(B, capacity, 2) the kept points in the base frame of `pose`; the empty slots far."""
         far = torch.full_like(self.points, 1e3)
-        return to_base(torch.where(self.valid[..., None], self.points, far), pose)
+        return world_to_robot(torch.where(self.valid[..., None], self.points, far), pose)
 
 
 class LaserShield(gym.Wrapper):
@@ -187,7 +170,6 @@ class LaserShield(gym.Wrapper):
         self.horizon_s, self.margin, self.docking_fill = horizon_s, margin, docking_fill
         self.memory = ScanMemory(u.num_envs)
         self._angles = torch.as_tensor(u.lidar.beam_angles(), dtype=torch.float32)
-        self._laser_x: float | None = None  # the laser's distance ahead of the base's centre
         self._max_range = float(u.lidar.max_range)
         self._max_fill = u.max_pattern_area / (u.head_camera.width * u.head_camera.height)
         self._obs = None
@@ -201,11 +183,6 @@ class LaserShield(gym.Wrapper):
             self.interventions.zero_()
         else:
             self.interventions[torch.as_tensor(env_idx, dtype=torch.long).cpu()] = 0
-        if self._laser_x is None:
-            agent = self.env.unwrapped.agent
-            base = agent.base_pose_2d[0].cpu()
-            offset = agent.laser_link.pose.p[0, :2].cpu() - base[:2]
-            self._laser_x = float(offset[0] * torch.cos(base[2]) + offset[1] * torch.sin(base[2]))
         self._remember(obs)
         return obs, info
 
@@ -222,10 +199,11 @@ class LaserShield(gym.Wrapper):
         """Keep the observation and add its scan to the memory."""
         self._obs = obs
         ranges = torch.as_tensor(obs["extra"]["lidar"], dtype=torch.float32).cpu()
+        agent = self.env.unwrapped.agent
         pose = self._pose()
-        self.memory.add(
-            to_world(scan_points(ranges, self._angles, self._laser_x, self._max_range), pose), pose
-        )
+        laser = torch.cat([agent.laser_link.pose.p[:, :2].float().cpu(), pose[:, 2:3]], 1)
+        points = laser_memory.scan_points(ranges, self._angles, laser)
+        self.memory.add(points, pose, seen=ranges < self._max_range * 0.999)
 
     def shield(self, action):
         extra = self._obs["extra"]
