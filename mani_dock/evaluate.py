@@ -68,6 +68,9 @@ class Args:
     that would hit what the laser has seen becomes the nearest one that does not"""
     shield_margin: float = 0.01
     """m the shield keeps between the base and what the laser has seen"""
+    shield_escape: bool = True
+    """where every way ahead is blocked, the shield turns to one side until one opens (off: it
+    turns in place as the policy asks, as before the option)"""
     furniture: int = 6
     time_limit_s: float = 100.0
     """seconds per task (the paper's 100 s)"""
@@ -112,7 +115,9 @@ def _config(args: Args) -> dict:
     if args.policy == "expert":
         config["detector"] = "none"
     if args.shield:  # only then: folders from before the option stay resumable
-        config["shield"] = f"margin {args.shield_margin} m"
+        config["shield"] = f"margin {args.shield_margin} m" + (
+            ", escape" if args.shield_escape else ""
+        )
     if args.checkpoint is not None:
         config["checkpoint_sha256"] = file_digest(args.checkpoint)
     if args.detector == "model":
@@ -139,6 +144,7 @@ def make_env(args: Args, policy, out: Path, detector: str) -> gym.Env:
         video_dir=str(out / "videos") if args.videos else None,
         shield=args.shield,
         shield_margin=args.shield_margin,
+        shield_escape=args.shield_escape,
     )
     if policy.flat:
         return _dock_env(config, **kwargs)
@@ -153,7 +159,9 @@ def make_env(args: Args, policy, out: Path, detector: str) -> gym.Env:
         control_mode=policy.control_mode,
         **kwargs,
     )
-    return LaserShield(env, margin=args.shield_margin) if args.shield else env
+    if not args.shield:
+        return env
+    return LaserShield(env, margin=args.shield_margin, escape=args.shield_escape)
 
 
 def run_task(env: gym.Env, policy, episode: int, seed: int) -> dict:

@@ -12,6 +12,8 @@ from mani_dock.task.shield import (
     LaserShield,
     ScanMemory,
     arc_positions,
+    escape_side,
+    escape_turn,
     shielded_command,
 )
 
@@ -72,6 +74,55 @@ def test_moving_away_from_a_close_side_wall_is_allowed():
     assert command(wall_left, 0.3, -1.0) == pytest.approx((0.3, -1.0))
     v, w = command(wall_left, 0.3, 1.0)
     assert w < 1.0  # turning into it is not kept as asked
+
+
+def test_a_blocked_robot_escapes_away_from_the_obstacle_and_left_when_it_is_dead_ahead():
+    r = Giraff.base_radius
+    post_right, post_left = torch.tensor([[[r + 0.05, -0.1]]]), torch.tensor([[[r + 0.05, 0.1]]])
+    assert escape_side(post_right).tolist() == [1.0]
+    assert escape_side(post_left).tolist() == [-1.0]
+    assert escape_side(wall_ahead(r + 0.02)).tolist() == [1.0]
+    # nothing within half a metre of the base's edge: no side wins, left
+    assert escape_side(torch.tensor([[[3.0, -0.5]]])).tolist() == [1.0]
+
+
+def test_a_blocked_robot_keeps_turning_one_way_until_it_is_clear():
+    """The policy's turn swings to and fro in front of a wall; the escape turns one way only."""
+    r = Giraff.base_radius
+    wall = torch.cat([wall_ahead(r + 0.02), torch.tensor([[[0.1, -r - 0.05]]])], 1)  # right too
+    escaping = torch.zeros(1)
+    for omega in (0.3, -0.3, 0.1, -1.0):
+        v, w = command(wall, 0.3, omega)
+        assert v == 0.0  # the shield alone would turn in place as asked: to and fro
+        w, escaping = escape_turn(
+            escaping,
+            wall,
+            torch.tensor([0.3]),
+            torch.tensor([omega]),
+            torch.tensor([v]),
+            torch.tensor([w]),
+        )
+        assert escaping.tolist() == [1.0] and float(w) >= 0.6 and float(w) >= abs(omega)
+    # a free way: the shield's turn is kept; far from everything the escape ends
+    w, escaping = escape_turn(
+        escaping,
+        wall,
+        torch.tensor([0.3]),
+        torch.tensor([-0.2]),
+        torch.tensor([0.3]),
+        torch.tensor([-0.2]),
+    )
+    assert float(w) == pytest.approx(-0.2) and escaping.tolist() == [1.0]
+    far = wall + torch.tensor([1.0, 0.0])
+    w, escaping = escape_turn(
+        escaping,
+        far,
+        torch.tensor([0.3]),
+        torch.tensor([-0.2]),
+        torch.tensor([0.3]),
+        torch.tensor([-0.2]),
+    )
+    assert escaping.tolist() == [0.0]
 
 
 def test_the_memory_keeps_returns_while_near_and_forgets_them_far_away():

@@ -43,6 +43,8 @@ class EnvConfig:
     (`mani_dock.task.shield.LaserShield`)"""
     shield_margin: float = 0.01
     """m the shield keeps between the base and what the laser has seen"""
+    shield_escape: bool = True
+    """where every way ahead is blocked, the shield turns to one side until one opens"""
     env_kwargs: dict = field(default_factory=dict)
     worker_threads: int = 1
     """torch threads in each CPU env process (0: torch's default, one per core)"""
@@ -105,9 +107,8 @@ def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
         **config.env_kwargs,
     )
     if config.shield:
-        env = LaserShield(
-            env, margin=config.shield_margin
-        )  # on the env itself: it reads the scan in the dict observations
+        # on the env itself: it reads the scan in the dict observations
+        env = LaserShield(env, margin=config.shield_margin, escape=config.shield_escape)
     if config.video_dir is not None:
         env = RecordEpisode(env, config.video_dir, save_trajectory=False, video_fps=10)
     env = FlattenRGBDObservationWrapper(env, rgb=True, depth=False, state=True)

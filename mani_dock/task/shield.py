@@ -27,6 +27,8 @@ from mani_dock.task.robot import Giraff
 
 SPEED_SCALES = (1.0, 0.75, 0.5, 0.25, 0.0)  # fractions of the commanded speed tried
 TURN_OFFSETS = (0.0, 0.25, -0.25, 0.5, -0.5, 1.0, -1.0, 1.5, -1.5)  # rad/s added, left first
+ESCAPE_YAW_RATE = 0.6  # rad/s: turning away from a blocked way
+ESCAPE_CLEAR_M = 0.25  # m between the base and the nearest return that ends an escape
 
 
 def arc_positions(v: torch.Tensor, omega: torch.Tensor, times: torch.Tensor) -> torch.Tensor:
@@ -100,6 +102,39 @@ def shielded_command(
     return torch.where(forward, safe_v, v), torch.where(forward, safe_w, omega)
 
 
+def escape_side(points: torch.Tensor, radius: float = Giraff.base_radius) -> torch.Tensor:
+    """(B,) +1 (left) or -1 (right): the side to turn to when every way ahead is blocked, away
+    from the returns (B, P, 2, base frame) within half a metre of the base's edge, the closer
+    ones counting more; left when they are even, as the expert passes obstacles."""
+    gap = torch.linalg.norm(points, dim=-1) - radius
+    weight = torch.where(gap < 0.5, 1 / gap.clamp_min(0.02), torch.zeros_like(gap))
+    lean = (weight * points[..., 1]).sum(-1)  # > 0: the blocking returns lie to the left
+    return torch.where(lean > 1e-6, -1.0, 1.0).to(points.dtype)
+
+
+def escape_turn(
+    escaping: torch.Tensor,
+    points: torch.Tensor,
+    v: torch.Tensor,
+    omega: torch.Tensor,
+    safe_v: torch.Tensor,
+    safe_w: torch.Tensor,
+    radius: float = Giraff.base_radius,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """((B,), (B,)): the turn to drive and each env's escape side (0: none, +1 left, -1 right).
+    Where forward was asked (`v`) and the shield stopped it (`safe_v` 0), the policy's own turn
+    in place can swing to and fro in front of an obstacle for ever; turn to one side instead,
+    at least at `ESCAPE_YAW_RATE`, and keep that side until the base is `ESCAPE_CLEAR_M` clear
+    of `points`, so a way opens and the shield's arcs then skirt the obstacle."""
+    clear = torch.linalg.norm(points, dim=-1).min(-1).values - radius
+    escaping = torch.where(clear > ESCAPE_CLEAR_M, torch.zeros_like(escaping), escaping)
+    blocked = (v > 0) & (safe_v == 0)
+    side = torch.where(escaping != 0, escaping, escape_side(points, radius))
+    escaping = torch.where(blocked, side, escaping)
+    turn = torch.where(blocked, escaping * omega.abs().clamp_min(ESCAPE_YAW_RATE), safe_w)
+    return turn, escaping
+
+
 class ScanMemory:
     """The laser returns seen near the base, kept in the world frame (by odometry) for as long
     as they stay within `keep_m` of it: a local map, so an obstacle passed, or one seen once and
@@ -164,10 +199,14 @@ class LaserShield(gym.Wrapper):
         horizon_s: float = 0.8,
         margin: float = 0.01,
         docking_fill: float = 0.3,
+        escape: bool = True,
     ):
         super().__init__(env)
         u = env.unwrapped
         self.horizon_s, self.margin, self.docking_fill = horizon_s, margin, docking_fill
+        self.escape = escape
+        # per env: 0, or the side (+1 left, -1 right) it turns to while its way ahead is blocked
+        self.escaping = torch.zeros(u.num_envs)
         self.memory = ScanMemory(u.num_envs)
         self._angles = torch.as_tensor(u.lidar.beam_angles(), dtype=torch.float32)
         self._max_range = float(u.lidar.max_range)
@@ -181,8 +220,10 @@ class LaserShield(gym.Wrapper):
         self.memory.forget(env_idx)
         if env_idx is None:
             self.interventions.zero_()
+            self.escaping.zero_()
         else:
             self.interventions[torch.as_tensor(env_idx, dtype=torch.long).cpu()] = 0
+            self.escaping[torch.as_tensor(env_idx, dtype=torch.long).cpu()] = 0
         self._remember(obs)
         return obs, info
 
@@ -219,6 +260,10 @@ class LaserShield(gym.Wrapper):
             docking &= det[:, 3] * det[:, 4] / self._max_fill >= self.docking_fill
             safe_v = torch.where(docking, command[:, 0], safe_v)
             safe_w = torch.where(docking, command[:, 1], safe_w)
+        if self.escape:
+            safe_w, self.escaping = escape_turn(
+                self.escaping, points, command[:, 0], command[:, 1], safe_v, safe_w
+            )
         changed = (safe_v != command[:, 0]) | (safe_w != command[:, 1])
         if not changed.any():
             return action
