@@ -79,6 +79,9 @@ class Args:
     laser_memory: bool = False
     """give the policy the env's memory of the last 3 s of scans all round the base, read by
     the proximity branch (needs --near-range-m; demonstrations and --init-from must match)"""
+    shield: bool = False
+    """train through the laser safety shield (mani_dock.task.shield.LaserShield, with its escape):
+    the policy learns what its commands do once shielded; evaluate it with --shield"""
     control_mode: str = "auto"
     """auto: pd_base_vel_tilt_pos (a tilt target: exploration noise does not pile up into a head
     stuck on the floor or ceiling, as with tilt steps) or, with --discrete, the paper's tilt
@@ -160,6 +163,7 @@ RUN_DEFINING_ARGS = (
     "num_steps",
     "obstacles",
     "detector",
+    "shield",
     "bc_demos",
     "bc_coef",
     "bc_steps",
@@ -276,6 +280,7 @@ def main(args: Args) -> dict:
         detection_memory=args.detection_memory,
         lidar_pooling=args.lidar_pooling,
         laser_memory=args.laser_memory,
+        shield=args.shield,
         reward_mode="normalized_dense" if args.reward == "shaped" else "sparse",
         sim_backend=args.sim_backend,
         env_kwargs={"collision_penalty": args.collision_penalty, **args.env_kwargs},

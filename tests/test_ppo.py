@@ -55,7 +55,9 @@ def test_ppo_with_behaviour_cloning_and_its_policy_evaluates(tmp_path, demos, pp
     with pytest.raises(SystemExit, match="pd_base_vel_tilt_delta actions"):
         main(ppo_args(tmp_path, bc_demos=demos, bc_coef=0.5))  # auto: a tilt target
     bc = dict(bc_demos=demos, bc_coef=0.5, control_mode="pd_base_vel_tilt_delta")
-    main(ppo_args(tmp_path, reward="sparse", eval_every=0, **bc))
+    main(ppo_args(tmp_path, reward="sparse", eval_every=0, shield=True, **bc))  # shielded
+    with pytest.raises(SystemExit, match="shield=True"):
+        main(ppo_args(tmp_path, reward="sparse", eval_every=0, resume=True, **bc))
     policy = tmp_path / "tiny" / "policy.pt"
     summary = evaluate(
         EvalArgs(checkpoint=policy, episodes=1, time_limit_s=1.0, out=tmp_path / "e")
