@@ -227,12 +227,16 @@ def main(args: Args) -> dict:
         )
     rows.sort(key=lambda r: r["episode"])
     summary = dict(**summarize(rows), **config, out=str(out))
-    title = (
-        f"{args.policy} ({config['detector']}), {args.obstacles} obstacles: "
-        f"{100 * summary['success_rate']:.1f}% of {len(rows)} tasks"
-    )
-    plot_heatmap(rows, out / "heatmap.png", title)
-    write_json_atomic(out / "summary.json", summary)
+    kept = len({r["episode"] for r in recorded} - done)
+    if kept:  # the folder's summary and heatmap stay those of all its tasks
+        print(f"the first {len(rows)} tasks of {len(rows) + kept} on file; {out}/summary.json kept")
+    else:
+        title = (
+            f"{args.policy} ({config['detector']}), {args.obstacles} obstacles: "
+            f"{100 * summary['success_rate']:.1f}% of {len(rows)} tasks"
+        )
+        plot_heatmap(rows, out / "heatmap.png", title)
+        write_json_atomic(out / "summary.json", summary)
     print(json.dumps(summary))
     return summary
 

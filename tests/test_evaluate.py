@@ -87,6 +87,7 @@ def test_expert_protocol_resumes_and_refuses_another_config(tmp_path, capsys):
     assert len(read_episodes(out / "episodes.csv")) == 3
     summary = main(Args(**{**base, "episodes": 1}))  # the first task only, nothing run or lost
     assert summary["episodes"] == 1 and len(read_episodes(out / "episodes.csv")) == 3
+    assert json.loads((out / "summary.json").read_text())["episodes"] == 3
     with pytest.raises(SystemExit, match="another evaluation"):
         main(Args(**{**base, "seed": 4}))
 
