@@ -90,38 +90,21 @@ def test_a_blocked_robot_keeps_turning_one_way_until_it_is_clear():
     """The policy's turn swings to and fro in front of a wall; the escape turns one way only."""
     r = Giraff.base_radius
     wall = torch.cat([wall_ahead(r + 0.02), torch.tensor([[[0.1, -r - 0.05]]])], 1)  # right too
+
+    def escape(escaping, points, omega, safe_v, safe_w):  # forward at 0.3 m/s asked
+        as_1 = [torch.tensor([x]) for x in (0.3, omega, safe_v, safe_w)]
+        return escape_turn(escaping, points, *as_1)
+
     escaping = torch.zeros(1)
     for omega in (0.3, -0.3, 0.1, -1.0):
         v, w = command(wall, 0.3, omega)
         assert v == 0.0  # the shield alone would turn in place as asked: to and fro
-        w, escaping = escape_turn(
-            escaping,
-            wall,
-            torch.tensor([0.3]),
-            torch.tensor([omega]),
-            torch.tensor([v]),
-            torch.tensor([w]),
-        )
+        w, escaping = escape(escaping, wall, omega, v, w)
         assert escaping.tolist() == [1.0] and float(w) >= 0.6 and float(w) >= abs(omega)
     # a free way: the shield's turn is kept; far from everything the escape ends
-    w, escaping = escape_turn(
-        escaping,
-        wall,
-        torch.tensor([0.3]),
-        torch.tensor([-0.2]),
-        torch.tensor([0.3]),
-        torch.tensor([-0.2]),
-    )
+    w, escaping = escape(escaping, wall, -0.2, 0.3, -0.2)
     assert float(w) == pytest.approx(-0.2) and escaping.tolist() == [1.0]
-    far = wall + torch.tensor([1.0, 0.0])
-    w, escaping = escape_turn(
-        escaping,
-        far,
-        torch.tensor([0.3]),
-        torch.tensor([-0.2]),
-        torch.tensor([0.3]),
-        torch.tensor([-0.2]),
-    )
+    w, escaping = escape(escaping, wall + torch.tensor([1.0, 0.0]), -0.2, 0.3, -0.2)
     assert escaping.tolist() == [0.0]
 
 
