@@ -163,3 +163,23 @@ def test_a_shielded_evaluation_is_its_own_evaluation(tmp_path):
         main(Args(**base))
     with pytest.raises(SystemExit, match="another evaluation"):
         main(Args(**base, shield=True, shield_escape=False))
+
+
+def test_two_evaluations_of_the_same_tasks_compare_task_by_task(tmp_path, monkeypatch):
+    import importlib.util
+    import sys
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "compare_evals.py"
+    spec = importlib.util.spec_from_file_location("compare_evals", path)
+    compare = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "compare_evals", compare)  # dataclasses look it up
+    spec.loader.exec_module(compare)
+    (tmp_path / "a").mkdir(), (tmp_path / "b").mkdir()
+    write_episodes(tmp_path / "a" / "episodes.csv", [_row(0), _row(1, success=False), _row(2)])
+    write_episodes(tmp_path / "b" / "episodes.csv", [_row(0, success=False), _row(1)])
+    result = compare.main(compare.Args(tmp_path / "a", tmp_path / "b"))
+    assert result["tasks"] == 2 and result["changed"] == 2
+    assert result["pairs"] == {"crash -> docked": 1, "docked -> crash": 1}
+    assert compare.main(compare.Args(tmp_path / "a", tmp_path / "b", episodes=1))["tasks"] == 1
+    with pytest.raises(SystemExit, match="no episodes.csv"):
+        compare.main(compare.Args(tmp_path / "a", tmp_path / "c"))
