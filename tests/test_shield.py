@@ -143,6 +143,10 @@ def test_the_shielded_robot_drives_at_an_obstacle_without_crashing():
                     break
             crashed.append(bool(info["fail"]))
         outcomes[shield] = (crashed, int(env.get_wrapper_attr("interventions")[0]) if shield else 0)
+        if shield:  # a partial reset (ManiSkill's env_idx) starts that env's counts afresh
+            env.reset(seed=5, options={"env_idx": torch.tensor([0])})
+            assert int(env.get_wrapper_attr("interventions")[0]) == 0
+            assert env.get_wrapper_attr("escaping").tolist() == [0.0]
         env.close()
     assert outcomes[False][0] == [True, True]
     assert outcomes[True][0] == [False, False] and outcomes[True][1] > 0

@@ -218,12 +218,9 @@ class LaserShield(gym.Wrapper):
         obs, info = self.env.reset(**kwargs)
         env_idx = (kwargs.get("options") or {}).get("env_idx")  # ManiSkill's partial reset
         self.memory.forget(env_idx)
-        if env_idx is None:
-            self.interventions.zero_()
-            self.escaping.zero_()
-        else:
-            self.interventions[torch.as_tensor(env_idx, dtype=torch.long).cpu()] = 0
-            self.escaping[torch.as_tensor(env_idx, dtype=torch.long).cpu()] = 0
+        envs = slice(None) if env_idx is None else torch.as_tensor(env_idx, dtype=torch.long).cpu()
+        self.interventions[envs] = 0
+        self.escaping[envs] = 0
         self._remember(obs)
         return obs, info
 
