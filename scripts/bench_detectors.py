@@ -4,7 +4,7 @@ at inference on one CPU thread, batch 1, in torch and in onnxruntime (the env's 
 on CPU frames). SSDlite twice: at torchvision's 320 x 320 input and at the frames' own 96 x 128
 (`train_detector --input-hw 96 128`). Untrained weights: the cost does not depend on them.
 
-    .venv/bin/python scripts/bench_detectors.py --data data/patterns [--batch-size 8]
+    .venv/bin/python scripts/bench_detectors.py --data data/patterns [--batch-size 8] [--archs A B]
 
 Last line: JSON.
 """
@@ -34,6 +34,10 @@ CONFIGS = {  # label: (arch, model kwargs)
         "ssdlite320_mobilenet_v3_large",
         dict(input_hw=[240, 320], anchor_scales=[0.06, 0.2, 0.35, 0.5, 0.65, 0.8, 1.0]),
     ),
+    "ssdlite320_mobilenet_v3_large@288x384": (  # runs/detector_288
+        "ssdlite320_mobilenet_v3_large",
+        dict(input_hw=[288, 384], anchor_scales=[0.06, 0.2, 0.35, 0.5, 0.65, 0.8, 1.0]),
+    ),
     "fasterrcnn_mobilenet_v3_large_320_fpn": (
         "fasterrcnn_mobilenet_v3_large_320_fpn",
         dict(min_size=320, max_size=640),
@@ -51,15 +55,22 @@ class Args:
     batch_size: int = 8
     iterations: int = 3
     frames: int = 10
+    archs: tuple[str, ...] = ()
+    """only these labels (default: all)"""
 
 
 def main(args: Args) -> dict:
+    unknown = sorted(set(args.archs) - set(CONFIGS))
+    if unknown:
+        raise SystemExit(f"--archs: unknown {unknown}; known: {sorted(CONFIGS)}")
     dataset = PatternDataset(args.data, "train", train_transforms())
     images, targets = collate([dataset[i] for i in range(args.batch_size)])
     targets = [{"boxes": t["boxes"], "labels": t["labels"]} for t in targets]
     result = {}
     threads = torch.get_num_threads()
     for label, (arch, kwargs) in CONFIGS.items():
+        if args.archs and label not in args.archs:
+            continue
         torch.set_num_threads(threads)
         model = build_model(arch, kwargs).train()
         optimizer = torch.optim.AdamW(model.parameters(), 1e-3)
