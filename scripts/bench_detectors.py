@@ -24,6 +24,7 @@ from mani_dock.perception.data import PatternDataset, collate, train_transforms
 from mani_dock.perception.model import build_model
 from mani_dock.perception.onnx_export import export_onnx, onnx_ms_per_image
 
+SMALL_BOXES = [0.06, 0.2, 0.35, 0.5, 0.65, 0.8, 1.0]  # the shipped models' --anchor-scales
 CONFIGS = {  # label: (arch, model kwargs)
     "ssdlite320_mobilenet_v3_large": ("ssdlite320_mobilenet_v3_large", {}),
     "ssdlite320_mobilenet_v3_large@96x128": (
@@ -32,11 +33,11 @@ CONFIGS = {  # label: (arch, model kwargs)
     ),
     "ssdlite320_mobilenet_v3_large@240x320": (  # the shipped models/detector.pt
         "ssdlite320_mobilenet_v3_large",
-        dict(input_hw=[240, 320], anchor_scales=[0.06, 0.2, 0.35, 0.5, 0.65, 0.8, 1.0]),
+        dict(input_hw=[240, 320], anchor_scales=SMALL_BOXES),
     ),
     "ssdlite320_mobilenet_v3_large@288x384": (  # runs/detector_288
         "ssdlite320_mobilenet_v3_large",
-        dict(input_hw=[288, 384], anchor_scales=[0.06, 0.2, 0.35, 0.5, 0.65, 0.8, 1.0]),
+        dict(input_hw=[288, 384], anchor_scales=SMALL_BOXES),
     ),
     "fasterrcnn_mobilenet_v3_large_320_fpn": (
         "fasterrcnn_mobilenet_v3_large_320_fpn",
