@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 import tyro
 
-from mani_dock.perception.data import PatternDataset, collate, train_transforms
+from mani_dock.perception.data import PatternDataset, collate, eval_transforms, train_transforms
 from mani_dock.perception.model import build_model
 from mani_dock.perception.onnx_export import export_onnx, onnx_ms_per_image
 
@@ -67,6 +67,9 @@ def main(args: Args) -> dict:
     dataset = PatternDataset(args.data, "train", train_transforms())
     images, targets = collate([dataset[i] for i in range(args.batch_size)])
     targets = [{"boxes": t["boxes"], "labels": t["labels"]} for t in targets]
+    # inference on frames as the env gives them: train_transforms' zoom-out changes the size
+    plain = PatternDataset(args.data, "train", eval_transforms())
+    frames = [plain[k % len(plain)][0] for k in range(args.frames)]
     result = {}
     threads = torch.get_num_threads()
     for label, (arch, kwargs) in CONFIGS.items():
@@ -86,14 +89,13 @@ def main(args: Args) -> dict:
         model.eval()
         torch.set_num_threads(1)
         with torch.inference_mode():
-            model([images[0]])
+            model([frames[0]])
             t0 = time.perf_counter()
-            for k in range(args.frames):
-                model([images[k % len(images)]])
+            for frame in frames:
+                model([frame])
             ms = 1000 * (time.perf_counter() - t0) / args.frames
-        frames = [images[k % len(images)] for k in range(args.frames)]
         with tempfile.TemporaryDirectory() as tmp:
-            path = export_onnx(model, Path(tmp) / "model.onnx", *images[0].shape[-2:])
+            path = export_onnx(model, Path(tmp) / "model.onnx", *frames[0].shape[-2:])
             onnx_ms = onnx_ms_per_image(path, frames)
         result[label] = dict(
             train_s_per_iter=round(min(times), 2),
@@ -104,7 +106,7 @@ def main(args: Args) -> dict:
     torch.set_num_threads(threads)
     print(
         json.dumps(
-            dict(batch_size=args.batch_size, image_size=list(images[0].shape[-2:]), archs=result)
+            dict(batch_size=args.batch_size, image_size=list(frames[0].shape[-2:]), archs=result)
         )
     )
     return result
