@@ -22,10 +22,12 @@ lint: setup
 # last 3 s in the state: 300 obstacle-free and 375 with 2 obstacles (~35 min side by side);
 # behaviour cloning into the paper's network, which also reads the proximity of the laser and its
 # memory within 1.5 m, with the steps that close drawn 4x as often (~15 min: `models/bc_sd.pt`);
-# then PPO on the shaped reward, with two obstacles and a crash costing as much as a docking
-# gives, started from that policy (its critic fitted alone for the first 10 iterations) with the
-# BC loss kept (~1 h on 2 cores), and the paper's evaluation of the clone and the PPO policy on
-# 100 tasks. Rerun after a kill: each finished step is kept; recordings, BC and PPO resume.
+# then PPO on the shaped reward through the laser shield, with two obstacles and a crash costing
+# as much as a docking gives, started from that policy (its critic fitted alone for the first 10
+# iterations) with the BC loss kept on the obstacle-free demonstrations (~1.5 h on 2 cores:
+# `models/ppo_shield.pt`), and the paper's evaluation of the clone and, through the shield, of
+# the PPO policy on 100 tasks. Rerun after a kill: each finished step is kept; recordings, BC and
+# PPO resume.
 DEMOS := data/demos/sd_free.npz
 DEMOS_OBSTACLES := data/demos/sd_obstacles2.npz data/demos/sd_obstacles2_b.npz
 EXPERT := $(PY) -m mani_dock.expert --action-noise 0.3 --control-mode pd_base_vel_tilt_pos \
@@ -36,7 +38,7 @@ DAGGER := data/demos/sd_dagger_obstacles2.npz data/demos/sd_dagger_obstacles2_b.
 	data/demos/sd_dagger_free.npz
 BC_DAGGER := runs/bc_sd_dagger
 NEAR := --near-range-m 1.5 --near-weight 3
-RUN := runs/ppo_shaped_sd
+RUN := runs/ppo_shield_sd
 
 data/demos/sd_free.npz: | setup
 	$(RECORD) --episodes 300 --seed 60000 --record $@
@@ -82,11 +84,11 @@ dagger: setup $(BC_DAGGER)/done
 train: setup $(BC)/done
 	$(PY) -m mani_dock.ppo --exp-name $(notdir $(RUN)) --detection-memory --laser-memory \
 		--near-range-m 1.5 --obstacles 2 --critic-warmup-iters 10 --collision-penalty 1.0 \
-		--bc-demos $(DEMOS) $(DEMOS_OBSTACLES) --bc-coef 0.5 --no-curriculum \
+		--bc-demos $(DEMOS) --bc-coef 0.5 --no-curriculum --shield \
 		--learning-rate 1e-4 --total-timesteps 120000 --eval-every 30 --eval-episodes 8 \
 		$(if $(wildcard $(RUN)/ckpt.pt),--resume,--init-from $(BC)/policy.pt)
 	$(PY) -m mani_dock.evaluate --checkpoint $(RUN)/policy.pt --episodes 100 --seed 100000 \
-		--out results/eval/make_train
+		--shield --out results/eval/make_train
 
 # The paper's two baselines on the sparse reward, with the same network, obstacles and PPO budget
 # as `make train`'s PPO step, from random weights: plain PPO, and PPO with the BC loss on
@@ -115,7 +117,7 @@ baselines: setup $(C25_DEMOS)
 	$(PY) -m mani_dock.ppo --exp-name ppo_bc_c25 $(SPARSE) --bc-demos $(C25_DEMOS) --bc-coef 0.5 \
 		$(if $(wildcard runs/ppo_bc_c25/ckpt.pt),--resume,)
 	$(PY) -m mani_dock.plot runs/ppo_sparse_lm runs/ppo_bc_c25 $(RUN) \
-		--labels "PPO (sparse)" "PPO + BC (sparse)" "BC, then PPO + BC (shaped)" \
+		--labels "PPO (sparse)" "PPO + BC (sparse)" "BC, then PPO + BC (shaped, shield)" \
 		--out results/fig5_sd.png > results/fig5_sd.json
 	$(EVAL_BC) --obstacles 2 --out results/eval/make_baselines_ppo_bc_obstacles2
 	$(EVAL_BC) --out results/eval/make_baselines_ppo_bc
