@@ -6,11 +6,13 @@
 Replays the failed tasks of a finished `mani_dock.evaluate` run (the same checkpoint, seeds and
 options, from its config.json: deterministic policy, seeded episodes, so the same failures on
 the machine that ran it; on another machine (CPU, library build) trajectories can drift and
-the line says `replayed: false`).
-At each crash it finds the point of the nearest obstacle, furniture piece or wall the base
-touches and its bearing from the laser (which sees +-90 degrees from the front edge of the
-base); at each time-out, how far the robot is from its docked pose, how far off it heads, and
-how far it moved in the last 10 s. Prints a line per task and, last, JSON with the counts.
+the line says `replayed: false`). Runs through the shield and with the detector in the loop
+(`--shield`, `--detector model` with the shipped detector) replay as they ran.
+At each crash it names the station if the base is pressing on its body, else finds the point
+of the nearest obstacle, furniture piece or wall the base touches; and the bearing of that point
+from the laser (which sees +-90 degrees from the front edge of the base); at each time-out, how
+far the robot is from its docked pose, how far off it heads, and how far it moved in the last
+10 s. Prints a line per task and, last, JSON with the counts.
 """
 
 from __future__ import annotations
@@ -26,9 +28,10 @@ import tyro
 from mani_dock.evaluate import Args as EvalArgs
 from mani_dock.evaluate import make_env, make_policy
 from mani_dock.learning.evaluation import read_episodes
+from mani_dock.runs import file_digest
 from mani_dock.task import geometry
 
-KINDS = ("obstacle", "furniture", "wall")
+KINDS = ("station", "obstacle", "furniture", "wall")
 
 
 @dataclass
@@ -40,8 +43,12 @@ class Args:
 
 
 def touched(u) -> tuple[str, torch.Tensor]:
-    """The name and nearest point (2,) of the box or wall closest to the robot's base."""
+    """The name and nearest point (2,) of what the robot's base hit: the station's body when it
+    presses on it (the point is then the docking point), else the closest box or wall."""
     base = u.agent.base_pose_2d[:1]
+    push = u.scene.get_pairwise_contact_forces(u.agent.base_link, u.station)[:1]
+    if float(torch.linalg.norm(push)) > u.collision_force_threshold:
+        return "station", u.dock_xy.cpu()
     best = (math.inf, "", None)
     for name, actors, halves in (
         ("furniture", u.furniture, u.furniture_half),
@@ -76,8 +83,10 @@ def main(args: Args) -> dict:
     if not config_path.is_file() or not csv_path.is_file():
         raise SystemExit(f"{args.eval} is not an evaluate --out folder (config.json and a CSV)")
     config = json.loads(config_path.read_text())
-    if config.get("policy") != "ppo" or config.get("detector") != "oracle":
-        raise SystemExit(f"{args.eval}: replays policy checkpoints with the oracle detector only")
+    detector = config.get("detector")
+    if config.get("policy") != "ppo" or detector not in ("oracle", "model"):
+        raise SystemExit(f"{args.eval}: replays policy checkpoints, oracle or model detector")
+    shield = config.get("shield")  # e.g. "margin 0.01 m, escape"; absent: no shield
     failed = [r for r in read_episodes(csv_path) if not r["success"]]
     if args.limit:
         failed = failed[: args.limit]
@@ -86,10 +95,17 @@ def main(args: Args) -> dict:
         obstacles=int(config["obstacles"]),
         furniture=int(config["furniture"]),
         time_limit_s=float(config["time_limit_s"]),
+        shield=shield is not None,
+        shield_margin=float(shield.split()[1]) if shield else EvalArgs.shield_margin,
+        shield_escape=shield is None or "escape" in shield,
     )
+    if detector == "model" and file_digest(eval_args.detector_checkpoint) != config.get(
+        "detector_sha256"
+    ):
+        raise SystemExit(f"{args.eval} ran another detector than {eval_args.detector_checkpoint}")
     policy = make_policy("ppo", eval_args.checkpoint, "cpu")
     torch.set_num_threads(1)
-    env = make_env(eval_args, policy, args.eval, "oracle")
+    env = make_env(eval_args, policy, args.eval, detector)
     agent = env.unwrapped.agent
     offset = agent.laser_link.pose.p[0, :2] - agent.base_pose_2d[0, :2]
     rows, timeouts = [], []
@@ -146,9 +162,7 @@ def main(args: Args) -> dict:
         crashes=len(rows),
         timeouts=len(timeouts),
         replayed_exactly=sum(r["replayed"] for r in rows + timeouts),
-        touched={
-            k: sum(r["touched"] == k for r in rows) for k in ("obstacle", "furniture", "wall")
-        },
+        touched={k: sum(r["touched"] == k for r in rows) for k in KINDS},
         outside_laser_field=len(outside),
         outside_on_the_right=sum(r["side"] == "right" for r in outside),
         laser_offset_m=round(float(torch.linalg.norm(offset)), 3),
