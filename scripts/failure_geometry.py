@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,6 +41,17 @@ class Args:
     """an evaluate --out folder (config.json, episodes.csv)"""
     limit: int = 0
     """replay only the first N failed tasks (0: all)"""
+
+
+def shield_options(shield: str | None) -> tuple[bool, float, bool]:
+    """(on, margin m, escape) from the `shield` entry `evaluate` writes in config.json, e.g.
+    "margin 0.01 m, escape" (absent: no shield); kept a string there so older folders resume."""
+    if shield is None:
+        return False, EvalArgs.shield_margin, EvalArgs.shield_escape
+    match = re.fullmatch(r"margin ([0-9.]+) m(, escape)?", shield)
+    if match is None:
+        raise SystemExit(f"config.json: unreadable shield entry {shield!r}")
+    return True, float(match[1]), match[2] is not None
 
 
 def touched(u) -> tuple[str, torch.Tensor]:
@@ -86,7 +98,7 @@ def main(args: Args) -> dict:
     detector = config.get("detector")
     if config.get("policy") != "ppo" or detector not in ("oracle", "model"):
         raise SystemExit(f"{args.eval}: replays policy checkpoints, oracle or model detector")
-    shield = config.get("shield")  # e.g. "margin 0.01 m, escape"; absent: no shield
+    shield, shield_margin, shield_escape = shield_options(config.get("shield"))
     failed = [r for r in read_episodes(csv_path) if not r["success"]]
     if args.limit:
         failed = failed[: args.limit]
@@ -95,9 +107,9 @@ def main(args: Args) -> dict:
         obstacles=int(config["obstacles"]),
         furniture=int(config["furniture"]),
         time_limit_s=float(config["time_limit_s"]),
-        shield=shield is not None,
-        shield_margin=float(shield.split()[1]) if shield else EvalArgs.shield_margin,
-        shield_escape=shield is None or "escape" in shield,
+        shield=shield,
+        shield_margin=shield_margin,
+        shield_escape=shield_escape,
     )
     if detector == "model" and file_digest(eval_args.detector_checkpoint) != config.get(
         "detector_sha256"
