@@ -39,6 +39,10 @@ CONFIGS = {  # label: (arch, model kwargs)
         "ssdlite320_mobilenet_v3_large",
         dict(input_hw=[288, 384], anchor_scales=SMALL_BOXES),
     ),
+    "ssdlite320_mobilenet_v3_large@384x512": (  # runs/detector_384
+        "ssdlite320_mobilenet_v3_large",
+        dict(input_hw=[384, 512], anchor_scales=SMALL_BOXES),
+    ),
     "fasterrcnn_mobilenet_v3_large_320_fpn": (
         "fasterrcnn_mobilenet_v3_large_320_fpn",
         dict(min_size=320, max_size=640),
