@@ -31,7 +31,7 @@ CONFIGS = {  # label: (arch, model kwargs)
         "ssdlite320_mobilenet_v3_large",
         dict(input_hw=[96, 128]),
     ),
-    "ssdlite320_mobilenet_v3_large@240x320": (  # the shipped models/detector.pt
+    "ssdlite320_mobilenet_v3_large@240x320": (  # models/detector_240.pt
         "ssdlite320_mobilenet_v3_large",
         dict(input_hw=[240, 320], anchor_scales=SMALL_BOXES),
     ),
@@ -39,7 +39,7 @@ CONFIGS = {  # label: (arch, model kwargs)
         "ssdlite320_mobilenet_v3_large",
         dict(input_hw=[288, 384], anchor_scales=SMALL_BOXES),
     ),
-    "ssdlite320_mobilenet_v3_large@384x512": (  # runs/detector_384
+    "ssdlite320_mobilenet_v3_large@384x512": (  # the shipped models/detector.pt
         "ssdlite320_mobilenet_v3_large",
         dict(input_hw=[384, 512], anchor_scales=SMALL_BOXES),
     ),

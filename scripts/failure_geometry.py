@@ -7,7 +7,8 @@ Replays the failed tasks of a finished `mani_dock.evaluate` run (the same checkp
 options, from its config.json: deterministic policy, seeded episodes, so the same failures on
 the machine that ran it; on another machine (CPU, library build) trajectories can drift and
 the line says `replayed: false`). Runs through the shield and with the detector in the loop
-(`--shield`, `--detector model` with the shipped detector) replay as they ran.
+(`--shield`, `--detector model` with `--detector-checkpoint` the detector they ran) replay as
+they ran.
 At each crash it names the station if the base is pressing on its body, else finds the point
 of the nearest obstacle, furniture piece or wall the base touches; and the bearing of that point
 from the laser (which sees +-90 degrees from the front edge of the base); at each time-out, how
@@ -41,6 +42,8 @@ class Args:
     """an evaluate --out folder (config.json, episodes.csv)"""
     limit: int = 0
     """replay only the first N failed tasks (0: all)"""
+    detector_checkpoint: Path = EvalArgs.detector_checkpoint
+    """the detector a `--detector model` folder ran (checked against its config's digest)"""
 
 
 def shield_options(shield: str | None) -> tuple[bool, float, bool]:
@@ -110,11 +113,15 @@ def main(args: Args) -> dict:
         shield=shield,
         shield_margin=shield_margin,
         shield_escape=shield_escape,
+        detector_checkpoint=args.detector_checkpoint,
     )
     if detector == "model" and file_digest(eval_args.detector_checkpoint) != config.get(
         "detector_sha256"
     ):
-        raise SystemExit(f"{args.eval} ran another detector than {eval_args.detector_checkpoint}")
+        raise SystemExit(
+            f"{args.eval} ran another detector than {eval_args.detector_checkpoint}: "
+            "name the one it ran with --detector-checkpoint"
+        )
     policy = make_policy("ppo", eval_args.checkpoint, "cpu")
     torch.set_num_threads(1)
     env = make_env(eval_args, policy, args.eval, detector)
