@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import re
 import sys
 import time
 from dataclasses import dataclass
@@ -107,6 +108,23 @@ def _check(args: Args) -> Path:
     return args.out or Path("results/eval") / f"{name}{shield}_obstacles{args.obstacles}"
 
 
+def shield_entry(margin_m: float, escape: bool) -> str:
+    """The shield's options as `config.json` keeps them, e.g. "margin 0.01 m, escape": one
+    string, so folders written before the options existed still resume."""
+    return f"margin {margin_m} m" + (", escape" if escape else "")
+
+
+def parse_shield_entry(entry: str | None) -> tuple[bool, float, bool]:
+    """(on, margin m, escape) from a `shield_entry` string; None (no entry): no shield."""
+    if entry is None:
+        return False, Args.shield_margin, Args.shield_escape
+    match = re.fullmatch(r"margin ([0-9.]+) m(, escape)?", entry)
+    if match is None:
+        example = shield_entry(0.01, True)
+        raise ValueError(f"unreadable shield entry {entry!r}: expected e.g. {example!r}")
+    return True, float(match[1]), match[2] is not None
+
+
 def _config(args: Args) -> dict:
     """What makes two runs the same evaluation (a resumed run must match it): the options and
     the contents of the weights used, so a retrained model under the same name starts afresh."""
@@ -115,9 +133,7 @@ def _config(args: Args) -> dict:
     if args.policy == "expert":
         config["detector"] = "none"
     if args.shield:  # only then: folders from before the option stay resumable
-        config["shield"] = f"margin {args.shield_margin} m" + (
-            ", escape" if args.shield_escape else ""
-        )
+        config["shield"] = shield_entry(args.shield_margin, args.shield_escape)
     if args.checkpoint is not None:
         config["checkpoint_sha256"] = file_digest(args.checkpoint)
     if args.detector == "model":

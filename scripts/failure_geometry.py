@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,7 +27,7 @@ import torch
 import tyro
 
 from mani_dock.evaluate import Args as EvalArgs
-from mani_dock.evaluate import make_env, make_policy
+from mani_dock.evaluate import make_env, make_policy, parse_shield_entry
 from mani_dock.learning.evaluation import read_episodes
 from mani_dock.runs import file_digest
 from mani_dock.task import geometry
@@ -44,17 +43,6 @@ class Args:
     """replay only the first N failed tasks (0: all)"""
     detector_checkpoint: Path = EvalArgs.detector_checkpoint
     """the detector a `--detector model` folder ran (checked against its config's digest)"""
-
-
-def shield_options(shield: str | None) -> tuple[bool, float, bool]:
-    """(on, margin m, escape) from the `shield` entry `evaluate` writes in config.json, e.g.
-    "margin 0.01 m, escape" (absent: no shield); kept a string there so older folders resume."""
-    if shield is None:
-        return False, EvalArgs.shield_margin, EvalArgs.shield_escape
-    match = re.fullmatch(r"margin ([0-9.]+) m(, escape)?", shield)
-    if match is None:
-        raise SystemExit(f"config.json: unreadable shield entry {shield!r}")
-    return True, float(match[1]), match[2] is not None
 
 
 def touched(u) -> tuple[str, torch.Tensor]:
@@ -101,7 +89,10 @@ def main(args: Args) -> dict:
     detector = config.get("detector")
     if config.get("policy") != "ppo" or detector not in ("oracle", "model"):
         raise SystemExit(f"{args.eval}: replays policy checkpoints, oracle or model detector")
-    shield, shield_margin, shield_escape = shield_options(config.get("shield"))
+    try:
+        shield, shield_margin, shield_escape = parse_shield_entry(config.get("shield"))
+    except ValueError as e:
+        raise SystemExit(f"{config_path}: {e}") from e
     failed = [r for r in read_episodes(csv_path) if not r["success"]]
     if args.limit:
         failed = failed[: args.limit]

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mani_dock.evaluate import Args, main
+from mani_dock.evaluate import Args, main, parse_shield_entry, shield_entry
 from mani_dock.learning.evaluation import (
     EPISODE_FIELDS,
     read_episodes,
@@ -163,6 +163,14 @@ def test_a_shielded_evaluation_is_its_own_evaluation(tmp_path):
         main(Args(**base))
     with pytest.raises(SystemExit, match="another evaluation"):
         main(Args(**base, shield=True, shield_escape=False))
+
+
+def test_the_shield_entry_reads_back_as_written():
+    for margin, escape in ((0.01, True), (0.05, False)):
+        assert parse_shield_entry(shield_entry(margin, escape)) == (True, margin, escape)
+    assert parse_shield_entry(None) == (False, Args.shield_margin, Args.shield_escape)
+    with pytest.raises(ValueError, match="unreadable shield entry"):
+        parse_shield_entry("margin 1 cm")
 
 
 def test_two_evaluations_of_the_same_tasks_compare_task_by_task(tmp_path, monkeypatch):
