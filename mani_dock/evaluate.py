@@ -43,7 +43,8 @@ from mani_dock.learning.policies import make_policy
 from mani_dock.paths import SHIPPED_DETECTOR
 from mani_dock.perception.coco import write_json_atomic
 from mani_dock.runs import file_digest
-from mani_dock.task.dock_env import CONTROL_FREQ
+from mani_dock.task.dock_env import CONTROL_FREQ, TASK_REVISION
+from mani_dock.task.odometry import check_noise
 from mani_dock.task.shield import LaserShield
 
 
@@ -72,6 +73,9 @@ class Args:
     shield_escape: bool = True
     """where every way ahead is blocked, the shield turns to one side until one opens (off: it
     turns in place as the policy asks, as before the option)"""
+    odometry_noise: tuple[float, float] = (0.0, 0.0)
+    """drift of the wheel odometry that places the laser memory's and the shield's scans:
+    standard deviations of the distance (m per m) and turn (rad per rad) scale errors"""
     furniture: int = 6
     time_limit_s: float = 100.0
     """seconds per task (the paper's 100 s)"""
@@ -93,6 +97,10 @@ def _check(args: Args) -> Path:
         raise SystemExit("--obstacles, --furniture and --videos must be >= 0")
     if not 0 <= args.shield_margin < 0.5:
         raise SystemExit(f"--shield-margin must be in [0, 0.5) m, got {args.shield_margin}")
+    try:
+        check_noise(args.odometry_noise)
+    except ValueError as error:
+        raise SystemExit(f"--{error}") from None
     if args.workers < 1:
         raise SystemExit(f"--workers must be >= 1, got {args.workers}")
     if args.workers > 1 and args.videos:
@@ -130,6 +138,11 @@ def _config(args: Args) -> dict:
     the contents of the weights used, so a retrained model under the same name starts afresh."""
     keys = ("policy", "checkpoint", "obstacles", "seed", "detector", "furniture", "time_limit_s")
     config = {k: str(getattr(args, k)) for k in keys}
+    # tasks changed in revision 2 (bounded actions, every obstacle placed, odometry): a folder
+    # of older tasks is another evaluation
+    config["task_revision"] = str(TASK_REVISION)
+    if any(args.odometry_noise):
+        config["odometry_noise"] = str(tuple(args.odometry_noise))
     if args.policy == "expert":
         config["detector"] = "none"
     if args.shield:  # only then: folders from before the option stay resumable
@@ -143,7 +156,9 @@ def _config(args: Args) -> dict:
 
 def make_env(args: Args, policy, out: Path, detector: str) -> gym.Env:
     steps = round(CONTROL_FREQ * args.time_limit_s)
-    kwargs = dict(furniture=args.furniture, max_episode_steps=steps)
+    kwargs = dict(
+        furniture=args.furniture, max_episode_steps=steps, odometry_noise=args.odometry_noise
+    )
     if detector == "model":
         kwargs["detector_kwargs"] = dict(checkpoint=str(args.detector_checkpoint))
     reward_mode = "sparse" if detector == "none" else "normalized_dense"

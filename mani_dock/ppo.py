@@ -211,6 +211,11 @@ def main(args: Args) -> dict:
         raise SystemExit("--init-from starts a new run; --resume continues one from its ckpt")
     if args.bc_steps < 0:
         raise SystemExit(f"--bc-steps must be >= 0, got {args.bc_steps}")
+    if args.curriculum and args.obstacles:
+        raise SystemExit(
+            "the start curriculum begins 0.5-1 m out, too near for a row of obstacles: "
+            "--obstacles needs --no-curriculum"
+        )
     if args.bc_coef < 0:
         raise SystemExit(f"--bc-coef must be >= 0, got {args.bc_coef}")
     if args.critic_warmup_iters < 0:
@@ -363,7 +368,7 @@ def main(args: Args) -> dict:
             with torch.no_grad():
                 action, logp, _, value = agent.act(obs)
             actions[step], logprobs[step], values[step] = action, logp, value
-            out = envs.step(action)
+            out = envs.step(agent.env_action(action))
             obs, rewards[step] = out["obs"], out["reward"]
             next_done = (out["terminated"] | out["truncated"]).float()
             for ep in out["episodes"]:

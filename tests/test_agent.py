@@ -75,3 +75,24 @@ def test_the_proximity_branch_reads_the_laser_columns_of_the_flat_state():
         agent.state_mlp[0].weight.zero_()
         mean = agent.act(obs, deterministic=True)[0]
     assert not torch.allclose(mean[0], mean[1], atol=1e-3)
+
+
+def test_sampled_actions_are_sent_clipped_and_kept_for_their_log_prob():
+    low, high = np.array([-0.5, -1.5, -0.35], np.float32), np.array([0.5, 1.5, 1.1], np.float32)
+    agent = DockingAgent((48, 64), 4, gym.spaces.Box(low, high))
+    with torch.no_grad():
+        agent.log_std.fill_(2.0)  # wide: many samples fall outside the box
+    obs = {"rgb": torch.zeros(256, 48, 64, 3, dtype=torch.uint8), "state": torch.zeros(256, 4)}
+    with torch.no_grad():
+        action, logp, _, _ = agent.act(obs)
+        sent = agent.env_action(action)
+        again = agent.act(obs, action=action)[1]
+    assert (action > torch.as_tensor(high)).any()  # the sample itself is not clipped
+    assert torch.allclose(sent.amin(0), torch.as_tensor(low), atol=1e-6)  # reaches the bounds
+    assert torch.allclose(sent.amax(0), torch.as_tensor(high), atol=1e-6)
+    inside = ((action >= torch.as_tensor(low)) & (action <= torch.as_tensor(high))).all(1)
+    assert torch.equal(sent[inside], action[inside])
+    assert torch.allclose(again, logp)
+    discrete = DockingAgent((48, 64), 4, gym.spaces.MultiDiscrete([3, 3, 3]))
+    index = torch.tensor([[2, 0, 1]])
+    assert torch.equal(discrete.env_action(index), index)

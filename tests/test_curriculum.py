@@ -69,6 +69,7 @@ def test_env_start_ranges_are_checked_before_use():
     from mani_dock.task.scene import RoomSpec
 
     env.room = RoomSpec((5.0, 8.0), (5.0, 8.0))
+    env.num_obstacles = 0
     env.set_start_ranges((1.0, 2.0), (-10.0, 10.0), (-20.0, 20.0))
     assert env.start_distance == (1.0, 2.0)
     with pytest.raises(ValueError, match="room_depth"):

@@ -80,6 +80,93 @@ def test_nan_action_raises(state_env):
         state_env.step(np.array([np.nan, 0.0, 0.0], np.float32))
 
 
+def _drive(env, action, steps):
+    """(distance moved, |yaw turned|, tilt change) after `steps` of `action`."""
+    u = env.unwrapped
+    before = u.agent.robot.get_qpos()[0].clone()
+    for _ in range(steps):
+        env.step(np.array(action, np.float32))
+    after = u.agent.robot.get_qpos()[0]
+    moved = float(torch.linalg.norm(after[:2] - before[:2]))
+    return moved, abs(float(after[2] - before[2])), float(after[3] - before[3])
+
+
+def test_actions_are_clipped_to_the_action_box(state_env):
+    low, high = state_env.action_space.low, state_env.action_space.high
+    assert np.allclose(high.reshape(-1), [0.5, 1.5, 0.1]) and np.allclose(low, -high)
+    state_env.reset(seed=0)
+    moved, _, _ = _drive(state_env, [5.0, 0.0, 0.0], 5)
+    assert 0.15 < moved <= 0.5 * 0.5 + 0.01  # 0.5 s at the 0.5 m/s bound, not 2.5 m
+    state_env.reset(seed=0)
+    moved_inf, _, _ = _drive(state_env, [np.inf, 0.0, 0.0], 5)
+    assert moved_inf == pytest.approx(moved, abs=1e-4)
+    state_env.reset(seed=0)
+    _, turned, _ = _drive(state_env, [0.0, 15.0, 0.0], 5)
+    assert 0.5 < turned <= 1.5 * 0.5 + 0.02  # not 7.5 rad
+    state_env.reset(seed=0)
+    tilt_before = float(state_env.unwrapped.agent.head_tilt[0])
+    _, _, tilted = _drive(state_env, [0.0, 0.0, 1.0], 1)
+    assert tilted <= 0.1 + 0.01 and tilt_before + tilted < 1.1  # one 0.1 rad step, not 1 rad
+    with pytest.raises(ValueError):
+        state_env.step(np.array([0.5, np.nan, 0.0], np.float32))
+
+
+def test_tilt_targets_are_clipped_to_the_tilt_limits():
+    env = gym.make(
+        "MobileDock-v1",
+        obs_mode="state",
+        furniture=0,
+        detector="none",
+        reward_mode="sparse",
+        control_mode="pd_base_vel_tilt_pos",
+    )
+    env.reset(seed=0)
+    for _ in range(20):
+        env.step(np.array([0.0, 0.0, 5.0], np.float32))
+    assert float(env.unwrapped.agent.head_tilt[0]) <= 1.1 + 0.02
+    env.close()
+
+
+def test_every_cluttered_task_places_all_its_obstacles_clear_of_each_other():
+    from mani_dock.task.scene import OBSTACLE_MAX_RADIUS
+
+    env = gym.make(
+        "MobileDock-v1", obs_mode="state", obstacles=2, detector="none", reward_mode="sparse"
+    )
+    u = env.unwrapped
+    starts = []
+    for seed in range(50):
+        _, info = env.reset(seed=seed)
+        assert int(u.obstacles_placed[0]) == 2
+        radii = u.obstacle_radius[0]
+        assert (radii <= OBSTACLE_MAX_RADIUS).all()
+        xy = torch.stack([o.pose.p[0, :2] for o in u.obstacles])
+        assert all(abs(float(o.pose.p[0, 2])) < 1e-3 for o in u.obstacles)  # on the floor
+        start = u.agent.base_pose_2d[0, :2]
+        gaps = torch.linalg.norm(xy - start, dim=1) - radii - 0.25
+        assert (gaps >= 0.15).all()
+        assert float(torch.linalg.norm(xy[0] - xy[1])) >= float(radii.sum()) + 0.05
+        # both lie between the start and the final 1 m lane, near the straight line
+        path = u.docked_base_xy - start
+        along = ((xy - start) @ path) / path.norm()
+        assert (along > 0).all() and (along < path.norm() - 1.0).all()
+        starts.append(float(path.norm()))
+    assert min(starts) > 2.5 and max(starts) <= 4.0 + 1e-4
+    env.close()
+
+
+def test_obstacles_that_cannot_fit_are_refused():
+    with pytest.raises(ValueError, match="obstacles=3 cannot fit"):
+        gym.make("MobileDock-v1", obs_mode="state", obstacles=3)
+    with pytest.raises(ValueError, match="obstacles=1 cannot fit"):
+        gym.make("MobileDock-v1", obs_mode="state", obstacles=1, start_distance=(1.0, 2.0))
+    env = gym.make("MobileDock-v1", obs_mode="state", obstacles=1)
+    with pytest.raises(ValueError, match="cannot fit"):  # a curriculum cannot bring it nearer
+        env.unwrapped.set_start_ranges((0.5, 1.0), (-5, 5), (-5, 5))
+    assert env.unwrapped.start_distance == (1.0, 4.0)
+    env.close()
+
+
 def test_state_dict_round_trip(state_env):
     u = state_env.unwrapped
     state_env.reset(seed=3)
@@ -230,13 +317,21 @@ def test_gym_make_with_module_prefix_needs_no_import():
         (dict(colour="red"), "colour"),
         (dict(start_distance=(3.0, 1.0)), "start_distance"),
         (dict(room_width=(-5.0, 6.0)), "room_width"),
-        (dict(camera_width=-1), "camera size"),
+        (dict(camera_width=-1), "camera_width"),
         (dict(pattern=dict(circle_radius=-0.1)), "circle_radius"),
         (dict(robot_uids="fetch"), "robot_uids"),
         (dict(control_mode="pd_ee_delta_pose"), "control_mode"),
         (dict(obstacles=-1), "obstacles"),
         (dict(lidar_beams=1), "lidar_beams"),
         (dict(collision_penalty=-1.0), "collision_penalty"),
+        (dict(start_distance=(float("nan"), 4.0)), "start_distance"),
+        (dict(start_heading_deg=(-60.0, float("inf"))), "start_heading_deg"),
+        (dict(success_distance=float("inf")), "success_distance"),
+        (dict(success_heading_deg=float("nan")), "success_heading_deg"),
+        (dict(collision_penalty=float("nan")), "collision_penalty"),
+        (dict(lidar_max_range=float("inf")), "lidar_max_range"),
+        (dict(camera_width=128.0), "camera_width"),
+        (dict(odometry_noise=(0.02, -1.0)), "odometry_noise"),
     ],
 )
 def test_bad_input_names_the_parameter(kwargs, word):

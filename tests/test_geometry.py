@@ -92,3 +92,36 @@ def test_nearest_point_on_a_rotated_box():
     near = geometry.nearest_point_on_box(points, centre, yaw, half)
     # the long side along x; turned a quarter, along y; a point inside is its own nearest
     assert torch.allclose(near, torch.tensor([[1.5, 1.0], [1.0, 1.5], [1.1, 0.9]]), atol=1e-6)
+
+
+def test_an_obstacle_row_fits_its_path_with_every_gap_kept():
+    torch.manual_seed(0)
+    radii = 0.1 + 0.27 * torch.rand(200, 2)
+    need = geometry.obstacle_row_length(radii, start_gap=0.45, end_gap=1.41, gap=0.06)
+    assert torch.allclose(need, 0.45 + 1.41 + 2 * radii.sum(1) + 0.06)
+    length = need + 1.5 * torch.rand(200)
+    along = geometry.obstacle_row_offsets(
+        length, radii, 0.45, 1.41, 0.06, uniform=torch.rand(200, 3)
+    )
+    assert (along[:, 0] - radii[:, 0] >= 0.45 - 1e-5).all()
+    assert (along[:, 1] - along[:, 0] >= radii.sum(1) + 0.06 - 1e-5).all()
+    assert (length - along[:, 1] - radii[:, 1] >= 1.41 - 1e-5).all()
+    # the slack is shared out: rows sit anywhere, not always packed at one end
+    assert (along[:, 0] - radii[:, 0] - 0.45).max() > 0.5
+    # an exactly long enough path packs the row
+    tight = geometry.obstacle_row_offsets(need, radii, 0.45, 1.41, 0.06, torch.rand(200, 3))
+    assert torch.allclose(tight[:, 0], 0.45 + radii[:, 0], atol=1e-5)
+
+
+def test_start_poses_keep_each_envs_minimum_distance():
+    torch.manual_seed(1)
+    n = 300
+    docked = torch.tensor([-0.38, 0.0])
+    room_min = torch.tensor([[-8.0, -4.0]]).expand(n, 2)
+    room_max = torch.tensor([[0.0, 4.0]]).expand(n, 2)
+    least = torch.linspace(1.0, 3.5, n)
+    xy, _ = geometry.sample_start_poses(
+        docked, room_min, room_max, (1.0, 4.0), (-0.7, 0.7), (-0.5, 0.5), 0.4, min_distance=least
+    )
+    dist = torch.linalg.norm(xy - docked, dim=1)
+    assert (dist >= least - 1e-5).all() and (dist <= 4.0 + 1e-5).all()

@@ -32,6 +32,8 @@ def test_ppo_rejects_bad_options(tmp_path, ppo_args):
         main(ppo_args(tmp_path, num_steps=7, num_minibatches=4))
     with pytest.raises(SystemExit, match="does not exist"):
         main(ppo_args(tmp_path, exp_name="none", resume=True))
+    with pytest.raises(SystemExit, match="--no-curriculum"):
+        main(ppo_args(tmp_path, obstacles=2))
 
 
 @pytest.fixture(scope="module")

@@ -135,7 +135,7 @@ def test_the_shielded_robot_drives_at_an_obstacle_without_crashing():
         env = gym.make("MobileDock-v1", obs_mode="rgb", obstacles=2)
         env = LaserShield(env) if shield else env
         crashed = []
-        for seed in (1, 3):
+        for seed in (1, 2):
             env.reset(seed=seed)
             for _ in range(50):
                 _, _, terminated, _, info = env.step(np.array([0.5, 0.0, 0.25], np.float32))

@@ -75,7 +75,8 @@ class NatureCNN(nn.Module):
 
 class DockingAgent(nn.Module):
     """Actor-critic over {"rgb", "state"} observations. Continuous actions: a diagonal Gaussian
-    in the action box (actions are clipped by the env); discrete: one categorical per branch.
+    whose mean stays in the action box (a tanh), its samples sent clipped (`env_action`);
+    discrete: one categorical per branch.
 
     With `near_range_m` > 0 the laser ranges (state columns `laser`) also feed a proximity MLP:
     standardized ranges in metres barely move when one obstacle comes within a metre of a
@@ -168,6 +169,15 @@ class DockingAgent(nn.Module):
     def _mean_error(self, h: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         target = ((actions - self.action_center) / self.action_scale).clamp(-1, 1)
         return torch.tanh(self.actor(h)) - target
+
+    def env_action(self, action: torch.Tensor) -> torch.Tensor:
+        """The action to send for a sampled one: clipped to the box (continuous), as CleanRL and
+        ManiSkill's PPO do. The sample itself is kept for its log-prob: a squashed (tanh)
+        Gaussian would change the density PPO's ratio and the BC loss are taken on."""
+        if self.discrete:
+            return action
+        low = self.action_center - self.action_scale
+        return torch.clamp(action, low, self.action_center + self.action_scale)
 
     def act(self, obs, action: torch.Tensor | None = None, deterministic: bool = False):
         """(action, log-prob, entropy, value); with `action` given, that action's log-prob."""

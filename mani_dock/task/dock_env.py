@@ -25,11 +25,13 @@ from mani_dock.reward import extrinsic_reward
 from mani_dock.task import geometry
 from mani_dock.task.laser_memory import LaserMemory
 from mani_dock.task.memory import DetectionMemory
+from mani_dock.task.odometry import WheelOdometry, check_noise, compose
 from mani_dock.task.projection import docked_view
 from mani_dock.task.robot import Giraff
 from mani_dock.task.scene import (
     FURNITURE_KINDS,
     OBSTACLE_KINDS,
+    OBSTACLE_MAX_RADIUS,
     PARK_Z,
     PatternSpec,
     RoomSpec,
@@ -54,6 +56,20 @@ from mani_dock.task.sensors import (
 CONTROL_FREQ = 10  # Hz
 EPISODE_SECONDS = 100.0  # the paper's evaluation budget per docking task
 MAX_EPISODE_STEPS = int(EPISODE_SECONDS * CONTROL_FREQ)
+# 2: actions clipped to the box, every obstacle placed, scans placed by odometry
+TASK_REVISION = 2
+
+
+def _check_finite(**values) -> None:
+    for name, value in values.items():
+        if not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"{name} must be a finite number, got {value!r}")
+
+
+def _check_size(**values) -> None:
+    for name, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f"{name} must be a positive integer (pixels), got {value!r}")
 
 
 def _check_range(name: str, value, lower: float | None = None, upper: float | None = None):
@@ -61,6 +77,8 @@ def _check_range(name: str, value, lower: float | None = None, upper: float | No
         lo, hi = (float(v) for v in value)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be a (min, max) pair, got {value!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ValueError(f"{name} must be finite, got {(lo, hi)}")
     if lo > hi:
         raise ValueError(f"{name}: min {lo} is greater than max {hi}")
     if (lower is not None and lo < lower) or (upper is not None and hi > upper):
@@ -83,8 +101,10 @@ class MobileDockEnv(BaseEnv):
     - at each episode: the robot's start, 1-4 m from the docked pose, at a bearing of +-45 deg
       off the station's normal, facing the station with a +-60 deg heading offset (so the
       pattern is sometimes off-centre or out of view), head tilt 0.1-0.4 rad; `obstacles`
-      placed between the start and the station, off the straight line so a path stays free;
-      furniture placed clear of the start, the station and the corridor between them
+      placed in every task, in a row between the start and the station, each within 0.2 m of
+      the straight line and clear of the final 1 m lane (starts are drawn far enough out for
+      the row: with 2 obstacles, about 3-4 m); furniture placed clear of the start, the
+      station and a corridor 1.1 m either side of the line, so a way round them stays free
 
     **Success Conditions:**
     - the charging contacts are within `success_distance` (5 cm) of the docking point and the
@@ -110,6 +130,12 @@ class MobileDockEnv(BaseEnv):
     remembers: ``[seen, cx/W, cy/H, w/W, h/H, time since seen]`` of its last detection
     (`mani_dock.task.memory`), so a policy can tell "never seen" from "just lost, to the left".
 
+    **Odometry:** the laser memory and `mani_dock.task.shield.LaserShield` place scans by the
+    base's wheel odometry (`odometry_pose`, integrated from the measured base velocities at the
+    physics rate; `mani_dock.task.odometry`), not by the simulator's true pose, and
+    ``odometry_noise=(per_m, per_rad)`` makes it drift as a real base's does. State obs modes
+    still give the true pose.
+
     **Laser:** ``obs["extra"]["lidar"]`` holds `lidar_beams` ranges over `lidar_fov_deg`. With
     ``lidar_pooling="min"`` (default) each beam reads the nearest return within half a beam
     spacing of its ray, as a scan downsampled for a policy should: a 4 cm chair leg falls
@@ -130,6 +156,8 @@ class MobileDockEnv(BaseEnv):
     furniture_corridor_half_width = 1.1  # m kept free around the start-to-station line
     obstacle_lateral_offset = 0.2  # m, at most, of an obstacle's centre off that line
     approach_lane_length = 1.0  # m in front of the docked pose kept free for the final approach
+    start_clearance = 0.15  # m kept free around the start's base
+    obstacle_gap = 0.06  # m, at least, between neighbouring obstacles of the row
 
     def __init__(
         self,
@@ -158,6 +186,7 @@ class MobileDockEnv(BaseEnv):
         detector_kwargs: dict | None = None,
         detection_memory: bool = False,
         laser_memory: bool = False,
+        odometry_noise: tuple[float, float] = (0.0, 0.0),
         reconfiguration_freq: int | None = None,
         num_envs: int = 1,
         **kwargs,
@@ -175,6 +204,15 @@ class MobileDockEnv(BaseEnv):
         self.num_obstacles = int(obstacles)
         self.num_furniture = int(furniture)
         self.start_tilt = _check_range("start_tilt", start_tilt, *Giraff.tilt_limits)
+        _check_finite(
+            success_distance=success_distance,
+            success_heading_deg=success_heading_deg,
+            collision_penalty=collision_penalty,
+            camera_fov_deg=camera_fov_deg,
+            lidar_fov_deg=lidar_fov_deg,
+            lidar_max_range=lidar_max_range,
+        )
+        _check_size(camera_width=camera_width, camera_height=camera_height, lidar_beams=lidar_beams)
         if success_distance <= 0 or not 0 < success_heading_deg <= 180:
             raise ValueError(
                 "success_distance must be > 0 and success_heading_deg in (0, 180], got "
@@ -217,6 +255,9 @@ class MobileDockEnv(BaseEnv):
         self._memory: DetectionMemory | None = None
         self.laser_memory = bool(laser_memory)
         self._laser_memory: LaserMemory | None = None
+        self.odometry_noise = check_noise(odometry_noise)
+        self._odometry: WheelOdometry | None = None
+        self.laser_mount = torch.tensor(Giraff.laser_mount)
         if reconfiguration_freq is None:
             # one CPU env: a new room every episode (cheap with primitives); GPU: keep the batch
             reconfiguration_freq = 1 if num_envs == 1 else 0
@@ -251,9 +292,26 @@ class MobileDockEnv(BaseEnv):
                 f"room_depth min {self.room.depth[0]} leaves no room for start_distance max "
                 f"{distance[1]}: keep room_depth min >= start_distance max + 1"
             )
+        need = self.obstacle_row_length(torch.full((1, self.num_obstacles), OBSTACLE_MAX_RADIUS))
+        if need.item() > distance[1]:
+            raise ValueError(
+                f"obstacles={self.num_obstacles} cannot fit between start and station: the "
+                f"row needs starts up to {need.item():.2f} m out, start_distance max is "
+                f"{distance[1]}"
+            )
         self.start_distance = distance
         self.start_bearing = tuple(math.radians(v) for v in bearing)
         self.start_heading = tuple(math.radians(v) for v in heading)
+
+    def obstacle_row_length(self, radii: torch.Tensor) -> torch.Tensor:
+        """(N,) the start distance a row of obstacles of `radii` (N, K) needs."""
+        r = Giraff.base_radius
+        return geometry.obstacle_row_length(
+            radii,
+            start_gap=r + self.start_clearance + 0.05,
+            end_gap=self.approach_lane_length + r + 0.15 + 0.01,
+            gap=self.obstacle_gap,
+        )
 
     # ------------------------------------------------------------------ sensors and sim
     @property
@@ -373,15 +431,9 @@ class MobileDockEnv(BaseEnv):
             b = len(env_idx)
             room_min, room_max = self.room_min[env_idx], self.room_max[env_idx]
             r = Giraff.base_radius
-            start_xy, start_yaw = geometry.sample_start_poses(
-                self.docked_base_xy,
-                room_min,
-                room_max,
-                self.start_distance,
-                self.start_bearing,
-                self.start_heading,
-                margin=r + 0.15,
-            )
+            radii = self.obstacle_radius[env_idx]
+            need = self.obstacle_row_length(radii)
+            start_xy, start_yaw = self._sample_starts(room_min, room_max, need)
             lo, hi = self.start_tilt
             tilt = lo + (hi - lo) * torch.rand(b)
             self.agent.robot.set_qpos(
@@ -393,35 +445,32 @@ class MobileDockEnv(BaseEnv):
             # then each object placed
             docked = self.docked_base_xy.expand(b, 2)
             keep_xy = [start_xy, torch.zeros(b, 2)]
-            keep_r = [torch.full((b,), r + 0.15), torch.full((b,), 0.5)]
+            keep_r = [torch.full((b,), r + self.start_clearance), torch.full((b,), 0.5)]
             for back in np.linspace(0.0, self.approach_lane_length, 5):
                 keep_xy.append(docked - torch.tensor([back, 0.0]))
                 keep_r.append(torch.full((b,), r + 0.1))
-            placed = torch.zeros(b, dtype=torch.int32)
-            for k, obstacle in enumerate(self.obstacles):
-                radius = self.obstacle_radius[env_idx, k]
-                # anywhere along the path between the start's and the final lane's keep-outs
+            if self.num_obstacles:  # no draws without: obstacle-free tasks stay as they were
+                # the obstacles in a row along the path, each within the lateral offset of the line
                 path = docked - start_xy
-                length = torch.linalg.norm(path, dim=1, keepdim=True)
-                first = r + 0.2 + radius[:, None]
-                last = length - (self.approach_lane_length + r + 0.15 + radius[:, None])
-                t = (first + (last - first).clamp_min(0) * torch.rand(b, 32)) / length
-                normal = torch.stack([-path[:, 1], path[:, 0]], 1) / length
-                side = self.obstacle_lateral_offset * (2 * torch.rand(b, 32) - 1)
-                candidates = (
-                    start_xy[:, None]
-                    + t[..., None] * path[:, None]
-                    + side[..., None] * normal[:, None]
+                length = torch.linalg.norm(path, dim=1)
+                along = geometry.obstacle_row_offsets(
+                    length,
+                    radii,
+                    start_gap=r + self.start_clearance + 0.05,
+                    end_gap=self.approach_lane_length + r + 0.15 + 0.01,
+                    gap=self.obstacle_gap,
+                    uniform=torch.rand(b, self.num_obstacles + 1),
                 )
-                xy, found, _ = geometry.place_clear_of(
-                    candidates, radius, torch.stack(keep_xy, 1), torch.stack(keep_r, 1) + 0.05
-                )
-                self._place(obstacle, xy, torch.rand(b) * 2 * math.pi, found)
-                placed += found.int()
-                keep_xy.append(xy)
-                keep_r.append(torch.where(found, radius, -torch.ones(b)))
-            # a short start leaves no room for some obstacles: say how many were placed
-            self.obstacles_placed[env_idx] = placed
+                unit = path / length[:, None]
+                normal = torch.stack([-unit[:, 1], unit[:, 0]], 1)
+                side = self.obstacle_lateral_offset * (2 * torch.rand(b, self.num_obstacles) - 1)
+                for k, obstacle in enumerate(self.obstacles):
+                    xy = start_xy + along[:, k : k + 1] * unit + side[:, k : k + 1] * normal
+                    yaw = torch.rand(b) * 2 * math.pi
+                    self._place(obstacle, xy, yaw, torch.ones(b, dtype=torch.bool))
+                    keep_xy.append(xy)
+                    keep_r.append(radii[:, k])
+            self.obstacles_placed[env_idx] = self.num_obstacles
             for k, piece in enumerate(self.furniture):
                 radius = self.furniture_radius[env_idx, k]
                 xy, yaw = self._furniture_candidates(room_min, room_max, radius, 32)
@@ -436,6 +485,39 @@ class MobileDockEnv(BaseEnv):
                 self._place(piece, chosen, yaw[torch.arange(b), first], found)
                 keep_xy.append(chosen)
                 keep_r.append(torch.where(found, radius, -torch.ones(b)))
+            # last, so that its noise draws leave every task as it is without noise
+            if self._odometry is None:
+                self._odometry = WheelOdometry(self.num_envs, self.device, self.odometry_noise)
+            self._odometry.reset(env_idx)
+
+    def _sample_starts(self, room_min, room_max, need: torch.Tensor, rounds: int = 16):
+        """Start poses (B, 2), (B,) at least `need` (B,) m from the docked pose (room for the
+        obstacles' row); starts the room pushed nearer are drawn again, from the same stream."""
+        r = Giraff.base_radius
+        docked = self.docked_base_xy
+        xy = torch.zeros_like(room_min)
+        yaw = torch.zeros(len(room_min), device=room_min.device)
+        todo = torch.arange(len(room_min), device=room_min.device)
+        for _ in range(rounds):
+            new_xy, new_yaw = geometry.sample_start_poses(
+                docked,
+                room_min[todo],
+                room_max[todo],
+                self.start_distance,
+                self.start_bearing,
+                self.start_heading,
+                margin=r + self.start_clearance,
+                min_distance=need[todo] if self.num_obstacles else None,
+            )
+            xy[todo], yaw[todo] = new_xy, new_yaw
+            short = torch.linalg.norm(new_xy - docked, dim=1) < need[todo] - 1e-4
+            todo = todo[short]
+            if len(todo) == 0:
+                return xy, yaw
+        raise RuntimeError(
+            f"no start with room for {self.num_obstacles} obstacles in {rounds} draws: "
+            "widen room_width or start_bearing_deg"
+        )
 
     def _furniture_candidates(self, room_min, room_max, radius, m: int):
         """Candidate poses: half against a wall, back to it; half anywhere, any yaw."""
@@ -463,6 +545,31 @@ class MobileDockEnv(BaseEnv):
         z = torch.where(found, torch.zeros_like(yaw), torch.full_like(yaw, PARK_Z))
         p = torch.cat([xy, z[:, None]], 1)
         actor.set_pose(Pose.create_from_pq(p, geometry.yaw_to_quat(yaw)))
+
+    def _after_simulation_step(self):
+        super()._after_simulation_step()
+        if self._odometry is not None:
+            self._odometry.update(self._measured_base_velocity(), 1.0 / self.sim_freq)
+
+    def _measured_base_velocity(self) -> torch.Tensor:
+        """(N, 3) the base's velocity in its own frame, as its wheels and gyro read it: forward
+        and leftward speed (m/s; leftward is the skid of a turn within one control step, as
+        ManiSkill's base controller drives) and yaw rate (rad/s)."""
+        qpos, qvel = self.agent.robot.get_qpos(), self.agent.robot.get_qvel()
+        c, s = torch.cos(qpos[:, 2]), torch.sin(qpos[:, 2])
+        forward = qvel[:, 0] * c + qvel[:, 1] * s
+        left = -qvel[:, 0] * s + qvel[:, 1] * c
+        return torch.stack([forward, left, qvel[:, 2]], 1)
+
+    @property
+    def odometry_pose(self) -> torch.Tensor:
+        """(N, 3) x, y, yaw of the base by wheel odometry, in the frame of the episode's start."""
+        return self._odometry.pose
+
+    def laser_odometry_pose(self) -> torch.Tensor:
+        """(N, 3) the laser scanner's pose in the odometry frame (its mount on the base is
+        known, as a robot's URDF says it)."""
+        return compose(self.odometry_pose, self.laser_mount.to(self.odometry_pose.device))
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self) -> dict[str, torch.Tensor]:
@@ -591,12 +698,10 @@ class MobileDockEnv(BaseEnv):
         if self.obs_mode_struct.use_state:
             return super()._get_obs_agent()
         qpos, qvel = self.agent.robot.get_qpos(), self.agent.robot.get_qvel()
-        yaw = qpos[:, 2]
-        forward = qvel[:, 0] * torch.cos(yaw) + qvel[:, 1] * torch.sin(yaw)
         return dict(
             head_tilt=qpos[:, 3:4],
             head_tilt_vel=qvel[:, 3:4],
-            base_vel=torch.stack([forward, qvel[:, 2]], 1),
+            base_vel=self._measured_base_velocity()[:, [0, 2]],
         )
 
     def _get_obs_extra(self, info: dict) -> dict[str, torch.Tensor]:
@@ -611,10 +716,9 @@ class MobileDockEnv(BaseEnv):
                 self._memory.update(extra["detection"], self.elapsed_steps)
                 extra["detection_memory"] = self._memory.features(self.elapsed_steps)
         if self._laser_memory is not None:
-            base = self.agent.base_pose_2d
-            laser = torch.cat([self.agent.laser_link.pose.p[:, :2], base[:, 2:3]], 1)
+            laser = self.laser_odometry_pose()
             self._laser_memory.update(extra["lidar"], laser, self.elapsed_steps)
-            extra["laser_memory"] = self._laser_memory.features(base)
+            extra["laser_memory"] = self._laser_memory.features(self.odometry_pose)
         self._pending_lidar = self._pending_detection = None
         if self.obs_mode_struct.use_state:
             pose2d = self.agent.base_pose_2d

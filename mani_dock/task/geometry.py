@@ -53,13 +53,15 @@ def sample_start_poses(
     heading: tuple[float, float],
     margin: float,
     tries: int = 32,
+    min_distance: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Start poses around the docked pose, inside the room.
 
     The start lies `distance` m from the docked base centre `docked_xy` (2,), at `bearing` rad off
-    the station's normal (-x), and faces the station with a `heading` rad offset. Candidates that
-    leave less than `margin` to a wall (room bounds (N, 2)) are redrawn; after `tries` the last
-    one is pushed inside. Returns (N, 2) positions and (N,) yaws.
+    the station's normal (-x), and faces the station with a `heading` rad offset; `min_distance`
+    (N,) raises each env's lower distance bound (room for its obstacles). Candidates that leave
+    less than `margin` to a wall (room bounds (N, 2)) are redrawn; after `tries` the last one is
+    pushed inside (nearer, maybe, than `min_distance`). Returns (N, 2) positions and (N,) yaws.
     """
     n, device = room_min.shape[0], room_min.device
 
@@ -67,7 +69,10 @@ def sample_start_poses(
         lo, hi = lo_hi
         return lo + (hi - lo) * torch.rand(*shape, device=device)
 
-    d = uniform(distance, n, tries)
+    lo, hi = distance
+    if min_distance is not None:
+        lo = torch.clamp(min_distance.to(device), min=lo, max=hi)[:, None]
+    d = lo + (hi - lo) * torch.rand(n, tries, device=device)
     b = uniform(bearing, n, tries)
     xy = docked_xy + torch.stack([-d * torch.cos(b), d * torch.sin(b)], dim=-1)
     inside = ((xy >= room_min[:, None] + margin) & (xy <= room_max[:, None] - margin)).all(-1)
@@ -80,6 +85,40 @@ def sample_start_poses(
     to_station = docked_xy - xy
     yaw = torch.atan2(to_station[:, 1], to_station[:, 0]) + uniform(heading, n)
     return xy, wrap_angle(yaw)
+
+
+def obstacle_row_length(radii: torch.Tensor, start_gap: float, end_gap: float, gap: float):
+    """(N,) the shortest start-to-docked path that holds a row of obstacles of `radii` (N, K), 0
+    for none: `start_gap` from the start's centre to the first one's edge, `gap` between
+    neighbours' edges, `end_gap` from the last one's edge to the docked base centre."""
+    k = radii.shape[1]
+    if k == 0:  # no row: any start will do
+        return radii.new_zeros(radii.shape[0])
+    return start_gap + end_gap + 2 * radii.sum(1) + gap * (k - 1)
+
+
+def obstacle_row_offsets(
+    path_length: torch.Tensor,
+    radii: torch.Tensor,
+    start_gap: float,
+    end_gap: float,
+    gap: float,
+    uniform: torch.Tensor,
+) -> torch.Tensor:
+    """(N, K) distances along the path from the start to the centres of a row of obstacles of
+    `radii` (N, K), in order, each keeping the gaps of `obstacle_row_length`; the slack the path
+    leaves is shared out among the K + 1 spaces by `uniform` (N, K + 1) draws in (0, 1] (a flat
+    Dirichlet), so every layout that fits can be drawn. The path must be long enough."""
+    if radii.shape[1] == 0:
+        return radii.clone()
+    slack = (path_length - obstacle_row_length(radii, start_gap, end_gap, gap)).clamp_min(0)
+    share = -torch.log(uniform.clamp_min(1e-12))
+    share = share / share.sum(1, keepdim=True)
+    spaces = slack[:, None] * share[:, :-1]  # before each obstacle
+    widths = 2 * radii + gap
+    widths[:, 0] = radii[:, 0] * 2  # no neighbour gap before the first
+    ahead = torch.cumsum(spaces + widths, 1) - radii  # centre = far edge - radius
+    return start_gap + ahead
 
 
 def place_clear_of(

@@ -24,7 +24,9 @@ class Giraff(BaseAgent):
     - ``pd_base_vel_tilt_delta`` (default): ``[v m/s, omega rad/s, d_tilt rad per step]``.
     - ``pd_base_vel_tilt_pos``: ``[v m/s, omega rad/s, tilt target rad]``.
 
-    Positive tilt looks down. Bounds are the physical limits below, not [-1, 1].
+    Positive tilt looks down. Bounds are the physical limits below, not [-1, 1]; every action
+    is clipped to them (an infinite command too), as ManiSkill's controllers clip when they
+    normalize, and a NaN action is refused.
     """
 
     uid = "giraff"
@@ -42,6 +44,7 @@ class Giraff(BaseAgent):
     tilt_limits = (-0.35, 1.1)  # rad, as in the URDF
     head_joint_height = 0.9  # m, head_tilt_joint's origin in the URDF
     head_camera_offset = (0.03, 0.0, 0.07)  # m, head_camera_joint's origin in the URDF
+    laser_mount = (0.255, 0.0, 0.0)  # x, y (m), yaw (rad) of laser_joint on the base, as the URDF
 
     @property
     def _controller_configs(self):
@@ -76,6 +79,14 @@ class Giraff(BaseAgent):
             pd_base_vel_tilt_delta=dict(base=base, tilt=tilt_delta),
             pd_base_vel_tilt_pos=dict(base=base, tilt=tilt_pos),
         )
+
+    def set_action(self, action: torch.Tensor) -> None:
+        low, high = (
+            torch.as_tensor(b, dtype=action.dtype, device=action.device)
+            for b in (self.single_action_space.low, self.single_action_space.high)
+        )
+        # clamp keeps NaN, which the base class then refuses (CPU sim, as ManiSkill does)
+        super().set_action(torch.clamp(torch.as_tensor(action), low, high))
 
     def _after_init(self):
         links = self.robot.links_map

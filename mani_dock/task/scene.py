@@ -8,6 +8,7 @@ the station is centred on y = 0 and faces -x; the room spans x in [-depth, 0].
 from __future__ import annotations
 
 import colorsys
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -241,6 +242,8 @@ def build_pattern(
 # Furniture: (kind, footprint half sizes x, y, height range). Built from a few boxes/cylinders.
 FURNITURE_KINDS = ("sofa", "table", "chair", "shelf", "plant", "cabinet", "armchair", "stool")
 OBSTACLE_KINDS = ("chair", "plant", "stool", "box")
+# the largest footprint circle of an obstacle kind (a chair or stool of half size 0.26 m)
+OBSTACLE_MAX_RADIUS = math.hypot(0.26, 0.26)
 
 
 def build_furniture(

@@ -5,7 +5,7 @@ turning in place (a round base turning in place cannot hit anything).
 
     env = LaserShield(gym.make("MobileDock-v1", obs_mode="rgb", obstacles=2))
 
-It reads only the robot's own sensors: the scans, kept by odometry in a local map while within
+It reads only the robot's own sensors: the scans, kept by wheel odometry in a local map while within
 2 m (`ScanMemory`: an obstacle just passed leaves the laser's front half but can still be hit by
 the base's side), and the detected pattern, so a shielded policy stays a policy without
 privileged state. Near the station (the pattern fills `docking_fill` of its docked view or
@@ -211,6 +211,10 @@ class LaserShield(gym.Wrapper):
         self._angles = torch.as_tensor(u.lidar.beam_angles(), dtype=torch.float32)
         self._max_range = float(u.lidar.max_range)
         self._max_fill = u.max_pattern_area / (u.head_camera.width * u.head_camera.height)
+        self._low, self._high = (
+            torch.as_tensor(b, dtype=torch.float32)
+            for b in (u.single_action_space.low, u.single_action_space.high)
+        )
         self._obs = None
         self.interventions = torch.zeros(u.num_envs, dtype=torch.int64)
 
@@ -231,22 +235,22 @@ class LaserShield(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
     def _pose(self) -> torch.Tensor:
-        return self.env.unwrapped.agent.base_pose_2d.float().cpu()
+        return self.env.unwrapped.odometry_pose.float().cpu()
 
     def _remember(self, obs) -> None:
-        """Keep the observation and add its scan to the memory."""
+        """Keep the observation and add its scan, placed by odometry, to the memory."""
         self._obs = obs
         ranges = torch.as_tensor(obs["extra"]["lidar"], dtype=torch.float32).cpu()
-        agent = self.env.unwrapped.agent
         pose = self._pose()
-        laser = torch.cat([agent.laser_link.pose.p[:, :2].float().cpu(), pose[:, 2:3]], 1)
+        laser = self.env.unwrapped.laser_odometry_pose().float().cpu()
         points = laser_memory.scan_points(ranges, self._angles, laser)
         self.memory.add(points, pose, seen=ranges < self._max_range * 0.999)
 
     def shield(self, action):
         extra = self._obs["extra"]
         a = torch.as_tensor(action)
-        command = a.reshape(-1, a.shape[-1]).float().cpu()
+        # the command the robot will drive: the env clips to the action box, so check that one
+        command = torch.clamp(a.reshape(-1, a.shape[-1]).float().cpu(), self._low, self._high)
         points = self.memory.in_base_frame(self._pose())
         safe_v, safe_w = shielded_command(
             points, command[:, 0], command[:, 1], horizon_s=self.horizon_s, margin=self.margin
