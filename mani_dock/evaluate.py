@@ -154,6 +154,33 @@ def _config(args: Args) -> dict:
     return config
 
 
+def args_from_config(config: dict, **overrides) -> Args:
+    """The options a folder's `config.json` (`_config`) records, as `Args` (and `overrides`,
+    e.g. the detector checkpoint, which the config keeps only as a digest)."""
+    revision = config.get("task_revision", "1")
+    if revision != str(TASK_REVISION):
+        raise ValueError(f"an evaluation of task revision {revision}, not {TASK_REVISION}")
+    shield, margin, escape = parse_shield_entry(config.get("shield"))
+    noise = config.get("odometry_noise")
+    options = dict(
+        policy=config["policy"],
+        checkpoint=None if config["checkpoint"] == "None" else Path(config["checkpoint"]),
+        obstacles=int(config["obstacles"]),
+        seed=int(config["seed"]),
+        # the expert's folders say "none": it runs without one
+        detector=Args.detector if config["detector"] == "none" else config["detector"],
+        furniture=int(config["furniture"]),
+        time_limit_s=float(config["time_limit_s"]),
+        shield=shield,
+        shield_margin=margin,
+        shield_escape=escape,
+        odometry_noise=tuple(json.loads(noise.replace("(", "[").replace(")", "]")))
+        if noise
+        else Args.odometry_noise,
+    )
+    return Args(**{**options, **overrides})
+
+
 def make_env(args: Args, policy, out: Path, detector: str) -> gym.Env:
     steps = round(CONTROL_FREQ * args.time_limit_s)
     kwargs = dict(

@@ -34,6 +34,7 @@ from torch import nn
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
+from mani_dock.learning.advantages import gae
 from mani_dock.learning.agent import DockingAgent
 from mani_dock.learning.curriculum import StartCurriculum
 from mani_dock.learning.demos import load_demos, to_branches
@@ -349,7 +350,9 @@ def main(args: Args) -> dict:
     state_buf = torch.zeros((t_len, n, obs_space["state"].shape[0]), device=device)
     act_shape = envs.single_action_space.shape
     actions = torch.zeros((t_len, n, *act_shape), device=device)
-    logprobs, rewards, dones, values = (torch.zeros((t_len, n), device=device) for _ in range(4))
+    logprobs, rewards, dones, values, final_values = (
+        torch.zeros((t_len, n), device=device) for _ in range(5)
+    )
     obs = envs.reset(
         args.seed + start_iteration * 7919
     )  # a fresh, reproducible start on resume too
@@ -371,6 +374,12 @@ def main(args: Args) -> dict:
             out = envs.step(agent.env_action(action))
             obs, rewards[step] = out["obs"], out["reward"]
             next_done = (out["terminated"] | out["truncated"]).float()
+            cut = out["truncated"] & ~out["terminated"]  # a time limit: the episode goes on
+            final_values[step] = 0.0
+            if cut.any():
+                with torch.no_grad():
+                    last = {k: v[cut] for k, v in out["final_obs"].items()}
+                    final_values[step, cut] = agent.value(last)
             for ep in out["episodes"]:
                 recent = (recent + [ep])[-50:]
                 for key in ("return", "episode_len", "success_once", "fail_once"):
@@ -380,17 +389,17 @@ def main(args: Args) -> dict:
                     envs.set_start_ranges(**curriculum.ranges())
             global_step += n
         t_update = time.perf_counter()
-        with torch.no_grad():  # generalized advantage estimation
-            next_value = agent.value(obs)
-            advantages = torch.zeros_like(rewards)
-            last = torch.zeros(n, device=device)
-            for t in reversed(range(t_len)):
-                not_done = 1.0 - (next_done if t == t_len - 1 else dones[t + 1])
-                following = next_value if t == t_len - 1 else values[t + 1]
-                delta = rewards[t] + args.gamma * following * not_done - values[t]
-                last = delta + args.gamma * args.gae_lambda * not_done * last
-                advantages[t] = last
-            returns = advantages + values
+        with torch.no_grad():
+            advantages, returns = gae(
+                rewards,
+                values,
+                dones,
+                agent.value(obs),
+                next_done,
+                final_values,
+                args.gamma,
+                args.gae_lambda,
+            )
         b_rgb, b_state = rgb_buf.flatten(0, 1), state_buf.flatten(0, 1)
         b_actions, b_logprobs = actions.flatten(0, 1), logprobs.flatten(0, 1)
         b_adv, b_returns, b_values = advantages.flatten(), returns.flatten(), values.flatten()

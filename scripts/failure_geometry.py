@@ -27,7 +27,7 @@ import torch
 import tyro
 
 from mani_dock.evaluate import Args as EvalArgs
-from mani_dock.evaluate import make_env, make_policy, parse_shield_entry
+from mani_dock.evaluate import args_from_config, make_env, make_policy
 from mani_dock.learning.evaluation import read_episodes
 from mani_dock.runs import file_digest
 from mani_dock.task import geometry
@@ -90,22 +90,12 @@ def main(args: Args) -> dict:
     if config.get("policy") != "ppo" or detector not in ("oracle", "model"):
         raise SystemExit(f"{args.eval}: replays policy checkpoints, oracle or model detector")
     try:
-        shield, shield_margin, shield_escape = parse_shield_entry(config.get("shield"))
+        eval_args = args_from_config(config, detector_checkpoint=args.detector_checkpoint)
     except ValueError as e:
         raise SystemExit(f"{config_path}: {e}") from e
     failed = [r for r in read_episodes(csv_path) if not r["success"]]
     if args.limit:
         failed = failed[: args.limit]
-    eval_args = EvalArgs(
-        checkpoint=Path(config["checkpoint"]),
-        obstacles=int(config["obstacles"]),
-        furniture=int(config["furniture"]),
-        time_limit_s=float(config["time_limit_s"]),
-        shield=shield,
-        shield_margin=shield_margin,
-        shield_escape=shield_escape,
-        detector_checkpoint=args.detector_checkpoint,
-    )
     if detector == "model" and file_digest(eval_args.detector_checkpoint) != config.get(
         "detector_sha256"
     ):

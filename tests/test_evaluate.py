@@ -173,6 +173,44 @@ def test_the_shield_entry_reads_back_as_written():
         parse_shield_entry("margin 1 cm")
 
 
+def test_a_folders_config_reads_back_as_its_options_and_old_tasks_are_refused(tmp_path):
+    from mani_dock.evaluate import _config, args_from_config
+
+    args = Args(
+        checkpoint=Path("models/bc_sd.pt"),
+        obstacles=2,
+        seed=9,
+        shield=True,
+        shield_escape=False,
+        odometry_noise=(0.02, 0.0175),
+    )
+    config = _config(args)
+    assert config["task_revision"] == "2" and config["odometry_noise"] == "(0.02, 0.0175)"
+    back = args_from_config(config)
+    assert _config(back) == config and back.odometry_noise == (0.02, 0.0175)
+    assert "odometry_noise" not in _config(Args(checkpoint=Path("models/bc_sd.pt")))
+    old = {k: v for k, v in config.items() if k != "task_revision"}
+    with pytest.raises(ValueError, match="task revision 1"):
+        args_from_config(old)
+    # an evaluate run into a folder of the old task is refused by name
+    folder = tmp_path / "old"
+    folder.mkdir()
+    (folder / "config.json").write_text(json.dumps(old))
+    with pytest.raises(SystemExit, match="task_revision"):
+        main(
+            Args(
+                checkpoint=Path("models/bc_sd.pt"),
+                obstacles=2,
+                seed=9,
+                shield=True,
+                shield_escape=False,
+                odometry_noise=(0.02, 0.0175),
+                out=folder,
+                episodes=1,
+            )
+        )
+
+
 def test_two_evaluations_of_the_same_tasks_compare_task_by_task(tmp_path, monkeypatch):
     import importlib.util
     import sys

@@ -16,7 +16,7 @@ def test_expert_docks_around_obstacles(capsys, detour, smooth_dock):
     summary = main(
         Args(
             episodes=3,
-            obstacles=1,
+            obstacles=2,  # two in every task: a free way round them is always left
             seed=0,
             detour_left=detour == "left",
             detour_inside=detour == "inside",
@@ -25,6 +25,7 @@ def test_expert_docks_around_obstacles(capsys, detour, smooth_dock):
     )
     assert summary["episodes"] == 3
     assert summary["success_rate"] == 1.0 and summary["collision_rate"] == 0.0
+    assert summary["mean_obstacles_placed"] == 2.0
     assert 3.0 < summary["mean_time_s"] < 100.0
     assert capsys.readouterr().out.strip().splitlines()[-1].startswith("{")
 

@@ -4,7 +4,8 @@ CPU: one ManiSkill env per process (`CPUGymWrapper`) in a gymnasium `AsyncVector
 GPU: `num_envs` parallel envs on `physx_cuda` with batched rendering (`ManiSkillVectorEnv`).
 Both give the same thing above them: dict observations `{"rgb": (N, H, W, 3) uint8,
 "state": (N, D) float}` as torch tensors on the learner's device, auto-reset in the same step
-(the finished episode's last observation in `final_obs`), and per-episode metrics.
+(the observations the step ended on, the finished episodes' last ones, in `final_obs`), and
+per-episode metrics.
 """
 
 from __future__ import annotations
@@ -131,6 +132,11 @@ def _cpu_env(config: EnvConfig):
     return thunk
 
 
+def _rows(mask: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    """A per-env (N,) mask shaped to broadcast over `like` (N, ...)."""
+    return mask.reshape(-1, *[1] * (like.dim() - 1))
+
+
 class DockVectorEnv:
     """Vectorized MobileDock-v1 with torch in and out, on either backend."""
 
@@ -183,6 +189,26 @@ class DockVectorEnv:
             ).to(self.device),
             episodes=self._finished(info),
         )
+        out["final_obs"] = self._final_obs(out["obs"], info)
+        return out
+
+    def _final_obs(self, obs: dict[str, torch.Tensor], info) -> dict[str, torch.Tensor]:
+        """The observations the step ended on: where an episode ended (and the env reset in the
+        same step), its last observation instead of the new episode's first."""
+        if self.gpu:
+            if "final_observation" not in info:
+                return obs
+            mask = torch.as_tensor(info["_final_observation"], device=self.device)
+            final = self._to_torch(info["final_observation"])
+            return {k: torch.where(_rows(mask, v), final[k], v) for k, v in obs.items()}
+        finals = info.get("final_obs")
+        if finals is None:
+            return obs
+        out = {k: v.clone() for k, v in obs.items()}
+        for i, last in enumerate(finals):
+            if last is not None:
+                for k in out:
+                    out[k][i] = torch.as_tensor(np.asarray(last[k])).to(self.device)
         return out
 
     def _finished(self, info) -> list[dict]:
