@@ -303,15 +303,19 @@ class MobileDockEnv(BaseEnv):
         self.start_bearing = tuple(math.radians(v) for v in bearing)
         self.start_heading = tuple(math.radians(v) for v in heading)
 
-    def obstacle_row_length(self, radii: torch.Tensor) -> torch.Tensor:
-        """(N,) the start distance a row of obstacles of `radii` (N, K) needs."""
+    def _row_gaps(self) -> dict[str, float]:
+        """The obstacle row's gaps (`geometry.obstacle_row_length`): clear of the start's and
+        the final lane's keep-out circles by the 5 cm every placement keeps."""
         r = Giraff.base_radius
-        return geometry.obstacle_row_length(
-            radii,
+        return dict(
             start_gap=r + self.start_clearance + 0.05,
             end_gap=self.approach_lane_length + r + 0.15 + 0.01,
             gap=self.obstacle_gap,
         )
+
+    def obstacle_row_length(self, radii: torch.Tensor) -> torch.Tensor:
+        """(N,) the start distance a row of obstacles of `radii` (N, K) needs."""
+        return geometry.obstacle_row_length(radii, **self._row_gaps())
 
     # ------------------------------------------------------------------ sensors and sim
     @property
@@ -453,14 +457,9 @@ class MobileDockEnv(BaseEnv):
                 # the obstacles in a row along the path, each within the lateral offset of the line
                 path = docked - start_xy
                 length = torch.linalg.norm(path, dim=1)
-                along = geometry.obstacle_row_offsets(
-                    length,
-                    radii,
-                    start_gap=r + self.start_clearance + 0.05,
-                    end_gap=self.approach_lane_length + r + 0.15 + 0.01,
-                    gap=self.obstacle_gap,
-                    uniform=torch.rand(b, self.num_obstacles + 1),
-                )
+                uniform = torch.rand(b, self.num_obstacles + 1)
+                gaps = self._row_gaps()
+                along = geometry.obstacle_row_offsets(length, radii, **gaps, uniform=uniform)
                 unit = path / length[:, None]
                 normal = torch.stack([-unit[:, 1], unit[:, 0]], 1)
                 side = self.obstacle_lateral_offset * (2 * torch.rand(b, self.num_obstacles) - 1)
