@@ -137,7 +137,7 @@ def test_every_cluttered_task_places_all_its_obstacles_clear_of_each_other():
     starts = []
     for seed in range(50):
         _, info = env.reset(seed=seed)
-        assert int(u.obstacles_placed[0]) == 2
+        assert int(u.obstacles_placed[0]) == 2 and int(info["obstacles_placed"][0]) == 2
         radii = u.obstacle_radius[0]
         assert (radii <= OBSTACLE_MAX_RADIUS).all()
         xy = torch.stack([o.pose.p[0, :2] for o in u.obstacles])

@@ -588,6 +588,7 @@ class MobileDockEnv(BaseEnv):
             dock_distance=distance,
             dock_heading_error=heading,
             collision_force=other_force,
+            obstacles_placed=self.obstacles_placed,
         )
 
     # ------------------------------------------------------------------ observations
