@@ -212,6 +212,21 @@ def main(args: Args) -> dict:
         raise SystemExit("--init-from starts a new run; --resume continues one from its ckpt")
     if args.bc_steps < 0:
         raise SystemExit(f"--bc-steps must be >= 0, got {args.bc_steps}")
+    if args.total_timesteps < batch:
+        raise SystemExit(
+            f"--total-timesteps {args.total_timesteps} is less than one iteration "
+            f"(num_envs * num_steps = {batch}): nothing would be trained"
+        )
+    for name in ("learning_rate", "clip_coef", "max_grad_norm", "target_kl"):
+        if not getattr(args, name) > 0:
+            raise SystemExit(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
+    if not (0 < args.gamma <= 1 and 0 <= args.gae_lambda <= 1):
+        raise SystemExit(
+            f"--gamma must be in (0, 1] and --gae-lambda in [0, 1], got "
+            f"{args.gamma}, {args.gae_lambda}"
+        )
+    if args.ent_coef < 0 or args.vf_coef < 0 or args.update_epochs < 1:
+        raise SystemExit("--ent-coef and --vf-coef must be >= 0 and --update-epochs >= 1")
     if args.curriculum and args.obstacles:
         raise SystemExit(
             "the start curriculum begins 0.5-1 m out, too near for a row of obstacles: "

@@ -34,6 +34,13 @@ def test_ppo_rejects_bad_options(tmp_path, ppo_args):
         main(ppo_args(tmp_path, exp_name="none", resume=True))
     with pytest.raises(SystemExit, match="--no-curriculum"):
         main(ppo_args(tmp_path, obstacles=2))
+    with pytest.raises(SystemExit, match="less than one iteration"):
+        main(ppo_args(tmp_path, total_timesteps=4))
+    with pytest.raises(SystemExit, match="--learning-rate must be > 0"):
+        main(ppo_args(tmp_path, learning_rate=-1.0))
+    with pytest.raises(SystemExit, match="--gamma"):
+        main(ppo_args(tmp_path, gamma=1.5))
+    assert not (tmp_path / "tiny").exists()  # refused before any work
 
 
 @pytest.fixture(scope="module")
