@@ -11,7 +11,9 @@ the line says `replayed: false`). Runs through the shield and with the detector 
 they ran.
 At each crash it names the station if the base is pressing on its body, else finds the point
 of the nearest obstacle, furniture piece or wall the base touches; and the bearing of that point
-from the laser (which sees +-90 degrees from the front edge of the base); at each time-out, how
+from the laser (which sees +-90 degrees from the front edge of the base), and through the shield
+whether it stood aside for docking at the last command (the detected pattern's fill of its
+docked view, `pattern_fill`, at `docking_fill` or more); at each time-out, how
 far the robot is from its docked pose, how far off it heads, and how far it moved in the last
 10 s. Prints a line per task and, last, JSON with the counts.
 """
@@ -31,6 +33,7 @@ from mani_dock.evaluate import args_from_config, make_env, make_policy
 from mani_dock.learning.evaluation import read_episodes
 from mani_dock.runs import file_digest
 from mani_dock.task import geometry
+from mani_dock.task.shield import LaserShield
 
 KINDS = ("station", "obstacle", "furniture", "wall")
 
@@ -108,6 +111,9 @@ def main(args: Args) -> dict:
     env = make_env(eval_args, policy, args.eval, detector)
     agent = env.unwrapped.agent
     offset = agent.laser_link.pose.p[0, :2] - agent.base_pose_2d[0, :2]
+    shield = env
+    while shield is not None and not isinstance(shield, LaserShield):
+        shield = getattr(shield, "env", None)
     rows, timeouts = [], []
     for row in failed:
         obs, _ = env.reset(seed=row["seed"])
@@ -115,6 +121,9 @@ def main(args: Args) -> dict:
         u = env.unwrapped
         steps, trail = 0, []
         while True:
+            # what the shield made of the detection the last command was chosen on
+            fill = float(shield.pattern_fill()[0]) if shield else None
+            aside = bool(shield.standing_aside()[0]) if shield else None
             obs, _, terminated, truncated, info = env.step(policy.act(obs))
             steps += 1
             trail.append(u.agent.base_pose_2d[0, :2].clone())
@@ -151,6 +160,7 @@ def main(args: Args) -> dict:
                 laser_bearing_deg=round(bearing, 1),
                 outside_laser_field=abs(bearing) > 90.0,
                 side="left" if bearing > 0 else "right",
+                **(dict(shield_stood_aside=aside, pattern_fill=round(fill, 2)) if shield else {}),
             )
         )
         print(json.dumps(rows[-1]), flush=True)
@@ -166,6 +176,7 @@ def main(args: Args) -> dict:
         outside_laser_field=len(outside),
         outside_on_the_right=sum(r["side"] == "right" for r in outside),
         laser_offset_m=round(float(torch.linalg.norm(offset)), 3),
+        crashes_with_the_shield_standing_aside=sum(bool(r.get("shield_stood_aside")) for r in rows),
         timeouts_standing_still=len(stuck),
         their_dock_distance_m=sorted(t["dock_distance_m"] for t in stuck),
         their_heading_off_deg=sorted(t["heading_off_deg"] for t in stuck),

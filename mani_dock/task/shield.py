@@ -246,6 +246,17 @@ class LaserShield(gym.Wrapper):
         points = laser_memory.scan_points(ranges, self._angles, laser)
         self.memory.add(points, pose, seen=ranges < self._max_range * 0.999)
 
+    def pattern_fill(self) -> torch.Tensor:
+        """(B,) the detected pattern's area in the last observation, as a fraction of its area
+        in the docked view (0 where none is detected)."""
+        det = torch.as_tensor(self._obs["extra"]["detection"], dtype=torch.float32).cpu()
+        return torch.where(det[:, 0] > 0.5, det[:, 3] * det[:, 4] / self._max_fill, 0.0)
+
+    def standing_aside(self) -> torch.Tensor:
+        """(B,) where the shield lets the next command through for docking: the pattern fills
+        `docking_fill` of its docked view or more."""
+        return self.pattern_fill() >= self.docking_fill
+
     def shield(self, action):
         extra = self._obs["extra"]
         a = torch.as_tensor(action)
@@ -256,9 +267,7 @@ class LaserShield(gym.Wrapper):
             points, command[:, 0], command[:, 1], horizon_s=self.horizon_s, margin=self.margin
         )
         if "detection" in extra:
-            det = torch.as_tensor(extra["detection"], dtype=torch.float32).cpu()
-            docking = det[:, 0] > 0.5
-            docking &= det[:, 3] * det[:, 4] / self._max_fill >= self.docking_fill
+            docking = self.standing_aside()
             safe_v = torch.where(docking, command[:, 0], safe_v)
             safe_w = torch.where(docking, command[:, 1], safe_w)
         if self.escape:
