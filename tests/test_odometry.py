@@ -50,28 +50,36 @@ def test_noise_scales_distance_and_turn_and_is_seeded():
 
 
 def _drive(env, seed, steps=150):
-    """A wandering drive; returns the true pose relative to the start and the odometry pose."""
+    """A wandering drive: the true pose relative to the start, the odometry pose, and the
+    length of the path driven."""
     env.reset(seed=seed)
     u = env.unwrapped
     start = u.agent.base_pose_2d.clone()
+    path, last = 0.0, start[0, :2].clone()
     for i in range(steps):
-        env.step(np.array([0.4, 1.2 * math.sin(i / 8), 0.0], np.float32))
+        # loops of about 0.7 m radius, turning harder and softer
+        env.step(np.array([0.4, 0.6 + 0.5 * math.sin(i / 8), 0.0], np.float32))
+        here = u.agent.base_pose_2d[0, :2]
+        path, last = path + float(torch.linalg.norm(here - last)), here.clone()
     true = u.agent.base_pose_2d
     rel = torch.cat([world_to_robot(true[:, :2], start), wrap_angle(true[:, 2:] - start[:, 2:])], 1)
-    return rel[0], u.odometry_pose[0].clone()
+    return rel[0], u.odometry_pose[0].clone(), path
 
 
 def test_odometry_tracks_the_true_pose_without_noise_and_drifts_seeded_with_it():
-    common = dict(obs_mode="rgb", furniture=0, detector="none", reward_mode="sparse")
+    # room to drive loops in, away from the walls and the station
+    common = dict(
+        obs_mode="rgb", furniture=0, detector="none", reward_mode="sparse", start_distance=(3, 4)
+    )
     env = gym.make("MobileDock-v1", **common)
-    true, odom = _drive(env, seed=3)
+    true, odom, path = _drive(env, seed=3)
     env.close()
-    assert torch.linalg.norm(true[:2]) > 3.0  # it drove 6 m, turning both ways
+    assert path > 5.5  # 15 s at 0.4 m/s: nothing stopped it
     assert torch.linalg.norm(true[:2] - odom[:2]) < 0.1
     assert abs(float(wrap_angle(true[2] - odom[2]))) < math.radians(2)
     noisy = gym.make("MobileDock-v1", odometry_noise=(0.05, 0.05), **common)
-    true_a, odom_a = _drive(noisy, seed=3)
-    true_b, odom_b = _drive(noisy, seed=3)
+    true_a, odom_a, _ = _drive(noisy, seed=3)
+    true_b, odom_b, _ = _drive(noisy, seed=3)
     noisy.close()
     assert torch.allclose(true_a, true, atol=1e-4)  # the noise changes no task
     assert torch.equal(odom_a, odom_b)
