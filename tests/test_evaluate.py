@@ -1,5 +1,6 @@
 """The paper's evaluation protocol: start geometry, summaries, the Fig. 6 grid, the CLI."""
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -197,18 +198,7 @@ def test_a_folders_config_reads_back_as_its_options_and_old_tasks_are_refused(tm
     folder.mkdir()
     (folder / "config.json").write_text(json.dumps(old))
     with pytest.raises(SystemExit, match="task_revision"):
-        main(
-            Args(
-                checkpoint=Path("models/bc_sd.pt"),
-                obstacles=2,
-                seed=9,
-                shield=True,
-                shield_escape=False,
-                odometry_noise=(0.02, 0.0175),
-                out=folder,
-                episodes=1,
-            )
-        )
+        main(dataclasses.replace(args, out=folder, episodes=1))
 
 
 def test_two_evaluations_of_the_same_tasks_compare_task_by_task(tmp_path, monkeypatch):
