@@ -81,12 +81,19 @@ class Giraff(BaseAgent):
         )
 
     def set_action(self, action: torch.Tensor) -> None:
-        low, high = (
-            torch.as_tensor(b, dtype=action.dtype, device=action.device)
-            for b in (self.single_action_space.low, self.single_action_space.high)
-        )
+        action = torch.as_tensor(action)
+        key = (self.control_mode, action.dtype, action.device)
+        if getattr(self, "_bounds", (None,))[0] != key:  # made once, not every step
+            space = self.single_action_space
+            self._bounds = (
+                key,
+                *(
+                    torch.as_tensor(b, dtype=action.dtype, device=action.device)
+                    for b in (space.low, space.high)
+                ),
+            )
         # clamp keeps NaN, which the base class then refuses (CPU sim, as ManiSkill does)
-        super().set_action(torch.clamp(torch.as_tensor(action), low, high))
+        super().set_action(torch.clamp(action, *self._bounds[1:]))
 
     def _after_init(self):
         links = self.robot.links_map
