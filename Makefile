@@ -1,7 +1,7 @@
 # Two entry points for a fresh machine: `make test` and `make train`. Both set up first.
 PY := .venv/bin/python
 
-.PHONY: setup test test-all lint train dagger baselines bench clean
+.PHONY: setup test test-all lint train baselines bench clean
 
 setup:
 	bash scripts/setup.sh
@@ -34,9 +34,6 @@ EXPERT := $(PY) -m mani_dock.expert --action-noise 0.3 --control-mode pd_base_ve
 	--blind-search --detection-memory --laser-memory --smooth-dock
 RECORD := $(EXPERT) --detour-left --clearance 0.15
 BC := runs/bc_sd
-DAGGER := data/demos/sd_dagger_obstacles2.npz data/demos/sd_dagger_obstacles2_b.npz \
-	data/demos/sd_dagger_free.npz
-BC_DAGGER := runs/bc_sd_dagger
 NEAR := --near-range-m 1.5 --near-weight 3
 RUN := runs/ppo_shield_sd
 
@@ -56,36 +53,12 @@ $(BC)/done: $(DEMOS) $(DEMOS_OBSTACLES)
 		--out results/eval/make_train_bc
 	touch $@
 
-# DAgger (`make dagger`, not in `make train`: on `bc_lm`, with the staging-point expert, it made
-# the clone worse, and on `bc_sd` with the smooth expert too: 91.5 -> 76.0 % docked with
-# obstacles, see the README): the cloned policy drives the first 0-200 steps of 300 two-obstacle
-# and 150 obstacle-free episodes (most of one), the expert labels every state it visits and then takes
-# over (~30 min side by side); BC again on everything
-data/demos/sd_dagger_obstacles2.npz: $(BC)/done
-	$(RECORD) --rollout $(BC)/policy.pt --rollout-steps 200 --episodes 150 --obstacles 2 \
-		--seed 87000 --record $@
-
-data/demos/sd_dagger_obstacles2_b.npz: $(BC)/done
-	$(RECORD) --rollout $(BC)/policy.pt --rollout-steps 200 --episodes 150 --obstacles 2 \
-		--seed 88000 --record $@
-
-data/demos/sd_dagger_free.npz: $(BC)/done
-	$(RECORD) --rollout $(BC)/policy.pt --rollout-steps 200 --episodes 150 --seed 89000 --record $@
-
-$(BC_DAGGER)/done: $(DEMOS) $(DEMOS_OBSTACLES) $(DAGGER)
-	$(PY) -m mani_dock.bc --demos $(DEMOS) $(DEMOS_OBSTACLES) $(DAGGER) $(NEAR) \
-		--exp-name $(notdir $(BC_DAGGER)) --epochs 8 $(if $(wildcard $(BC_DAGGER)/ckpt.pt),--resume,)
-	$(PY) -m mani_dock.evaluate --checkpoint $(BC_DAGGER)/policy.pt --episodes 100 --seed 100000 \
-		--out results/eval/make_train_bc_dagger
-	touch $@
-
-dagger: setup $(BC_DAGGER)/done
-
 train: setup $(BC)/done
 	$(PY) -m mani_dock.ppo --exp-name $(notdir $(RUN)) --detection-memory --laser-memory \
 		--near-range-m 1.5 --obstacles 2 --critic-warmup-iters 10 --collision-penalty 1.0 \
 		--bc-demos $(DEMOS) --bc-coef 0.5 --no-curriculum --shield \
-		--learning-rate 1e-4 --total-timesteps 120000 --eval-every 30 --eval-episodes 8 \
+		--learning-rate 1e-4 --train-episode-steps 500 --total-timesteps 120000 --eval-every 30 \
+		--eval-episodes 8 \
 		$(if $(wildcard $(RUN)/ckpt.pt),--resume,--init-from $(BC)/policy.pt)
 	$(PY) -m mani_dock.evaluate --checkpoint $(RUN)/policy.pt --episodes 100 --seed 100000 \
 		--shield --out results/eval/make_train
@@ -98,7 +71,7 @@ train: setup $(BC)/done
 # PPO + BC on 200 tasks each, with two obstacles and without (~20 min each)
 C25_DEMOS := data/demos/c25_free.npz data/demos/c25_obstacles2.npz data/demos/c25_obstacles2_b.npz
 SPARSE := --reward sparse --detection-memory --laser-memory --near-range-m 1.5 --obstacles 2 \
-	--no-curriculum --total-timesteps 120000 --eval-every 30 --eval-episodes 8
+	--no-curriculum --train-episode-steps 500 --total-timesteps 120000 --eval-every 30 --eval-episodes 8
 EVAL_BC := $(PY) -m mani_dock.evaluate --checkpoint runs/ppo_bc_c25/policy.pt --episodes 200 \
 	--seed 100000 --workers 2
 

@@ -29,7 +29,7 @@ from torch.utils.tensorboard import SummaryWriter
 
 from mani_dock.learning.agent import DockingAgent
 from mani_dock.learning.demos import load_demos
-from mani_dock.learning.envs import LEGACY_LIDAR_POOLING, EnvConfig, _dock_env
+from mani_dock.learning.envs import EnvConfig, _dock_env
 from mani_dock.learning.policies import network_options, policy_payload
 from mani_dock.runs import (
     arg_strings,
@@ -122,7 +122,6 @@ def main(args: Args) -> dict:
     control_mode = demos["meta"]["control_mode"]
     memory = bool(demos["meta"].get("detection_memory", False))
     laser_memory = bool(demos["meta"]["laser_memory"])  # load_demos fills it for older files
-    pooling = demos["meta"].get("lidar_pooling", LEGACY_LIDAR_POOLING)
     # the env tells the action box and checks the demos' observations are what it gives
     env = _dock_env(
         EnvConfig(
@@ -130,7 +129,6 @@ def main(args: Args) -> dict:
             detector="oracle",
             control_mode=control_mode,
             detection_memory=memory,
-            lidar_pooling=pooling,
             laser_memory=laser_memory,
         )
     )
@@ -171,7 +169,6 @@ def main(args: Args) -> dict:
         "control_mode": control_mode,
         "discrete": "False",
         "detection_memory": str(memory),
-        "lidar_pooling": pooling,
         "laser_memory": str(laser_memory),
     }
     # the std is fitted on the held-out steps (the training ones when none are held out)

@@ -12,6 +12,7 @@ onnx_max_abs_diff and onnx_ms_per_image (onnxruntime, one thread, the same image
 from __future__ import annotations
 
 import json
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -85,13 +86,16 @@ def main(args: Args) -> dict:
     torch.set_num_threads(threads)
     result["image_size"] = list(images[0].shape[-2:][::-1])
     if args.export_onnx or args.onnx_check:
-        path = args.export_onnx or args.checkpoint.with_suffix(".onnx")
-        h, w = images[0].shape[-2:]
-        export_onnx(model, path, h, w)
-        result["onnx"] = str(path)
-        if args.onnx_check:
-            result["onnx_max_abs_diff"] = onnx_max_abs_diff(model, path, images[:10])
-            result["onnx_ms_per_image"] = onnx_ms_per_image(path, images)
+        with tempfile.TemporaryDirectory() as scratch:
+            # --onnx-check alone exports to a scratch file, not beside the checkpoint
+            path = args.export_onnx or Path(scratch) / "detector.onnx"
+            h, w = images[0].shape[-2:]
+            export_onnx(model, path, h, w)
+            if args.export_onnx:
+                result["onnx"] = str(path)
+            if args.onnx_check:
+                result["onnx_max_abs_diff"] = onnx_max_abs_diff(model, path, images[:10])
+                result["onnx_ms_per_image"] = onnx_ms_per_image(path, images)
     print(json.dumps(result))
     if args.results:
         write_json_atomic(args.results, result)

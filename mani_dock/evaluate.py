@@ -42,7 +42,7 @@ from mani_dock.learning.evaluation import (
 from mani_dock.learning.policies import make_policy
 from mani_dock.paths import SHIPPED_DETECTOR
 from mani_dock.perception.coco import write_json_atomic
-from mani_dock.runs import file_digest
+from mani_dock.runs import file_digest, folder_lock
 from mani_dock.task.dock_env import CONTROL_FREQ, TASK_REVISION
 from mani_dock.task.odometry import check_noise
 from mani_dock.task.shield import LaserShield
@@ -197,7 +197,6 @@ def make_env(args: Args, policy, out: Path, detector: str) -> gym.Env:
         discrete=policy.discrete,
         control_mode=policy.control_mode,
         detection_memory=getattr(policy, "detection_memory", False),
-        lidar_pooling=getattr(policy, "lidar_pooling", EnvConfig.lidar_pooling),
         laser_memory=getattr(policy, "laser_memory", False),
         video_dir=str(out / "videos") if args.videos else None,
         shield=args.shield,
@@ -253,7 +252,11 @@ def run_task(env: gym.Env, policy, episode: int, seed: int) -> dict:
 def main(args: Args) -> dict:
     out = _check(args)
     policy = make_policy(args.policy, args.checkpoint, args.device)  # checks the file first
-    out.mkdir(parents=True, exist_ok=True)
+    with folder_lock(out):
+        return _evaluate(args, policy, out)
+
+
+def _evaluate(args: Args, policy, out: Path) -> dict:
     config_path, csv_path = out / "config.json", out / "episodes.csv"
     config = _config(args)
     if config_path.exists():

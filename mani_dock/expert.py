@@ -41,7 +41,7 @@ import mani_dock  # noqa: F401  (registers MobileDock-v1)
 from mani_dock.learning.demos import EpisodeParts
 from mani_dock.learning.envs import EnvConfig, _dock_env
 from mani_dock.paths import SHIPPED_DETECTOR
-from mani_dock.planning import OccupancyGrid, astar, fence_beside, outer_side
+from mani_dock.planning import OccupancyGrid, astar, fence_beside
 from mani_dock.runs import file_digest
 from mani_dock.task.dock_env import MobileDockEnv
 from mani_dock.task.robot import Giraff
@@ -61,7 +61,6 @@ class DockingExpert:
     lookahead = 0.35
     search_yaw_rate = 1.2  # rad/s, turning left on the spot while the pattern is out of view
     in_view = math.radians(25.0)  # pattern bearing that ends the search (the camera sees +-30)
-    replan_tolerance = 0.1  # m (rad / 3) off the final line that sends a replan back to driving
     smooth_dock = False  # the final approach from anywhere in a funnel in front of the docked pose
     funnel_depth = 1.2  # m in front of the docked pose
     funnel_width = (0.1, 0.35)  # half-width at the docked pose (m), and its growth per m ahead
@@ -75,18 +74,14 @@ class DockingExpert:
         detour_left: bool = False,
         clearance: float | None = None,
         smooth_dock: bool = False,
-        detour_inside: bool = False,
     ):
         if env.num_envs != 1:
             raise ValueError("the expert drives one env at a time (num_envs=1)")
-        if detour_left and detour_inside:
-            raise ValueError("detour_left and detour_inside are two rules: choose one")
         self.env = env
         if clearance is not None:
             self.clearance = clearance
         self.blind_search = blind_search
         self.detour_left = detour_left
-        self.detour_inside = detour_inside
         self.smooth_dock = smooth_dock
         self.path: list[np.ndarray] = []
         self.phase = "drive"
@@ -121,13 +116,10 @@ class DockingExpert:
         self.staging = env.docked_base_xy.cpu().numpy() - np.array([self.staging_distance, 0.0])
         start = env.agent.base_pose_2d[0, :2].cpu().numpy()
         self.grids = [grid]  # tried in turn: the fenced one first, if there is one
-        if (self.detour_left or self.detour_inside) and obstacles:
+        if self.detour_left and obstacles:
             ahead = self.staging - start
             heading = math.atan2(ahead[1], ahead[0])
-            side = (
-                outer_side(start, self.staging, self.staging[1]) if self.detour_inside else "right"
-            )
-            self.grids.insert(0, fence_beside(grid, obstacles, heading, inflate, side=side))
+            self.grids.insert(0, fence_beside(grid, obstacles, heading, inflate))
         self._plan()
         self.phase = "search" if self.blind_search and not self._pattern_in_view() else "drive"
 
@@ -140,28 +132,6 @@ class DockingExpert:
                 break
         # from within the staging point's cell the plan is that one cell: aim at the point itself
         self.path = path[1:] if path and len(path) > 1 else [self.staging]
-
-    def replan(self) -> None:
-        """Plan the way to the staging point again from where the robot is now, after another
-        driver moved it (DAgger: the expert labels the states a learner visits); a robot moved
-        off the last straight line (or turned away on it) goes back to driving (or aligning)."""
-        x, y, yaw = (float(v) for v in self.env.agent.base_pose_2d[0])
-        if self.smooth_dock and self.phase != "search":
-            # the funnel's steering is a function of the pose alone: no phase to restore
-            self.phase = "approach" if self.in_funnel(x, y, yaw) else "drive"
-            if self.phase == "drive":
-                self._plan()
-            return
-        off_staging = math.hypot(x - self.staging[0], y - self.staging[1]) > self.replan_tolerance
-        if self.phase == "align" and off_staging:
-            self.phase = "drive"
-        elif self.phase == "approach":
-            if x < self.staging[0] - self.replan_tolerance or abs(y) > self.replan_tolerance:
-                self.phase = "drive"
-            elif abs(_wrap(self.env.docking_heading - yaw)) > 3 * self.replan_tolerance:
-                self.phase = "align"
-        if self.phase == "drive":
-            self._plan()
 
     def in_funnel(
         self, x: float, y: float, yaw: float, grow: float = 1.0, free_line: bool = True
@@ -289,11 +259,6 @@ class Args:
     detour_left: bool = False
     """pass every obstacle on its left (it stays on the robot's right) instead of on the shorter
     side, which only the map tells when an obstacle sits near the straight line"""
-    detour_inside: bool = False
-    """pass every obstacle on the side towards the station's normal line, the way the final
-    approach turns (the outer side, which --detour-left takes from half the starts, needs a
-    sharp turn back round the obstacle), instead of --detour-left's one side; a clone of it
-    did worse than one of --detour-left (runs/bc_si in the README)"""
     detection_memory: bool = False
     """record the env's detection memory in the state (for PPO/BC with --detection-memory)"""
     laser_memory: bool = False
@@ -304,14 +269,6 @@ class Args:
     smooth_dock: bool = False
     """steer in from anywhere in a funnel in front of the station (a function of the pose a
     camera sees) instead of stopping at a staging point to within 5 cm and turning on the spot"""
-    rollout: Path | None = None
-    """a policy checkpoint (BC or PPO) that drives the first steps of each recorded episode
-    while the expert labels every state, then hands over to the expert (DAgger, Ross et al.
-    2011): the demos then show the states the learner gets itself into, and the way out"""
-    rollout_steps: int = 30
-    """the --rollout policy drives a random 0..N steps of each episode (seeded)"""
-    lidar_pooling: Literal["min", "interpolate"] = "min"
-    """how the recorded laser beams read the scan (MobileDock-v1's lidar_pooling)"""
     detector: Literal["oracle", "model"] = "oracle"
     """with --record, the detections the recorded state holds: the oracle's, or the fine-tuned
     detector's (what a policy meets with it in the loop; the expert itself reads true poses)"""
@@ -338,15 +295,10 @@ def run_episode(
     seed: int,
     trace: list | None = None,
     action_noise: float = 0.0,
-    learner=None,
-    learner_steps: int = 0,
 ) -> dict:
     """One task; with `trace`, append (obs, expert action) of every step to it. With
-    `action_noise`, the env executes a perturbed action (seeded by `seed`). With `learner` (a
-    policy with `act(obs)`), it drives the first 0..`learner_steps` steps (seeded) while the
-    expert, planning afresh each step, labels them; then the expert drives."""
+    `action_noise`, the env executes a perturbed action (seeded by `seed`)."""
     rng = np.random.default_rng(seed)
-    handover = int(rng.integers(0, learner_steps + 1)) if learner is not None else 0
     space = expert.env.single_action_space
     low, high = (np.asarray(b, np.float32).reshape(-1) for b in (space.low, space.high))
     obs, _ = env.reset(seed=seed)
@@ -363,15 +315,10 @@ def run_episode(
         obstacles_placed=int(u.obstacles_placed[0]),
     )
     while True:
-        learner_drives = result["steps"] < handover
-        if learner_drives or (learner is not None and result["steps"] == handover):
-            expert.replan()
         action = expert.act()
         if trace is not None:
             trace.append((obs, action))
-        if learner_drives:
-            action = learner.act(obs)[0].cpu().numpy()
-        elif action_noise:
+        if action_noise:
             action = perturb(action, low, high, action_noise, rng)
         obs, _, terminated, truncated, info = env.step(action)
         result["steps"] += 1
@@ -392,40 +339,6 @@ def _steps(trace: list) -> dict[str, np.ndarray]:
     )
 
 
-def _rollout_policy(args: Args):
-    """The --rollout policy, refused before any work unless it acts in this recording's
-    controller and observations."""
-    from mani_dock.learning.policies import PPOPolicy
-
-    if args.record is None:
-        raise SystemExit("--rollout labels the learner's states for a recording: it needs --record")
-    if args.rollout_steps < 1:
-        raise SystemExit(f"--rollout-steps must be >= 1, got {args.rollout_steps}")
-    if not Path(args.rollout).is_file():
-        raise SystemExit(f"--rollout {args.rollout}: no such policy checkpoint")
-    learner = PPOPolicy(args.rollout)
-    made_with = (
-        learner.discrete,
-        learner.control_mode,
-        learner.detection_memory,
-        learner.lidar_pooling,
-        learner.laser_memory,
-    )
-    this = (
-        False,
-        args.control_mode,
-        args.detection_memory,
-        args.lidar_pooling,
-        args.laser_memory,
-    )
-    if made_with != this:
-        raise SystemExit(
-            f"--rollout {args.rollout} acts with (discrete, control_mode, detection_memory, "
-            f"lidar_pooling, laser_memory) = {made_with}; this recording uses {this}"
-        )
-    return learner
-
-
 def main(args: Args) -> dict:
     if args.episodes <= 0:
         raise SystemExit(f"--episodes must be positive, got {args.episodes}")
@@ -437,8 +350,6 @@ def main(args: Args) -> dict:
         raise SystemExit("--detection-memory is an observation option: it needs --record")
     if args.laser_memory and args.record is None:
         raise SystemExit("--laser-memory is an observation option: it needs --record")
-    if args.detour_left and args.detour_inside:
-        raise SystemExit("--detour-left and --detour-inside are two rules for one choice: pick one")
     if args.clearance < 0:
         raise SystemExit(f"--clearance must be >= 0, got {args.clearance}")
     if args.detector == "model" and args.record is None:
@@ -453,8 +364,6 @@ def main(args: Args) -> dict:
         options = {
             k: str(v) for k, v in asdict(args).items() if k not in ("episodes", "save_every")
         }
-        if args.rollout is not None and args.rollout.is_file():
-            options["rollout_sha256"] = file_digest(args.rollout)  # the weights, not the name
         if args.detector == "model":
             options["detector_sha256"] = file_digest(args.detector_checkpoint)
         parts = EpisodeParts(args.record, options, args.save_every)
@@ -466,9 +375,6 @@ def main(args: Args) -> dict:
             )
         if done:
             print(f"resuming {args.record}: {len(done)} episodes recorded before", flush=True)
-    learner = None
-    if args.rollout is not None:
-        learner = _rollout_policy(args)
     if args.record is not None:
         config = EnvConfig(
             num_envs=1,
@@ -476,7 +382,6 @@ def main(args: Args) -> dict:
             detector=args.detector,
             control_mode=args.control_mode,
             detection_memory=args.detection_memory,
-            lidar_pooling=args.lidar_pooling,
             laser_memory=args.laser_memory,
         )
         detector_kwargs = (
@@ -492,7 +397,6 @@ def main(args: Args) -> dict:
             detector="none",  # the expert reads true poses: no need to render the head camera
             reward_mode="sparse",
             control_mode=args.control_mode,
-            lidar_pooling=args.lidar_pooling,
         )
     expert = DockingExpert(
         env.unwrapped,
@@ -500,24 +404,17 @@ def main(args: Args) -> dict:
         detour_left=args.detour_left,
         clearance=args.clearance,
         smooth_dock=args.smooth_dock,
-        detour_inside=args.detour_inside,
     )
-    if learner is not None:
-        learner.reset(env)  # builds its network for this env, refusing other observations
     control_mode = env.unwrapped.control_mode
     results = list(done)
     t0 = time.time()
     try:
         for i in range(len(done), args.episodes):
             trace = [] if parts is not None else None
-            r = run_episode(
-                env, expert, args.seed + i, trace, args.action_noise, learner, args.rollout_steps
-            )
+            r = run_episode(env, expert, args.seed + i, trace, args.action_noise)
             results.append(r)
             if parts is not None:
-                # DAgger keeps every labelled state, the learner's crashes included
-                keep = trace if r["success"] or learner is not None else []
-                parts.add(r, _steps(keep) if keep else None)
+                parts.add(r, _steps(trace) if r["success"] else None)
             rate = sum(x["success"] for x in results) / len(results)
             print(
                 f"episode {i + 1}/{args.episodes} seed={r['seed']} success={r['success']} "
@@ -538,11 +435,7 @@ def main(args: Args) -> dict:
                 action_noise=args.action_noise,
                 blind_search=args.blind_search,
                 detour_left=args.detour_left,
-                detour_inside=args.detour_inside,
-                rollout=None if args.rollout is None else str(args.rollout),
-                rollout_steps=args.rollout_steps if args.rollout is not None else 0,
                 detection_memory=args.detection_memory,
-                lidar_pooling=args.lidar_pooling,
                 laser_memory=args.laser_memory,
                 clearance=args.clearance,
                 smooth_dock=args.smooth_dock,

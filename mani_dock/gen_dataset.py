@@ -131,8 +131,22 @@ def _image_name(i: int) -> str:
     return f"{i:06d}.png"
 
 
+def _png_complete(path: Path) -> bool:
+    """Whether a PNG file ends with its IEND chunk: a file cut short (a full disk, a copy
+    stopped half-way) does not, and its image is made again."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            if f.tell() < 20:
+                return False
+            f.seek(-12, os.SEEK_END)
+            return f.read(12)[4:8] == b"IEND"
+    except OSError:
+        return False
+
+
 def _done(out: Path, i: int) -> bool:
-    return _label_path(out, i).is_file() and (out / "images" / _image_name(i)).is_file()
+    return _label_path(out, i).is_file() and _png_complete(out / "images" / _image_name(i))
 
 
 def _shard_images(args: Generate) -> list[int]:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import heapq
 import math
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
@@ -69,27 +68,15 @@ def fence_beside(
     heading: float,
     inflate: float,
     reach: float = 10.0,
-    side: Literal["right", "left"] = "right",
 ) -> OccupancyGrid:
-    """A copy of `grid` with a wall from each obstacle to the `side` of `heading` (rad), so a
-    path going that way passes every obstacle on the other side: a rule a policy can copy from
-    what its laser sees, where the shorter side of an obstacle near the line only the map shows."""
+    """A copy of `grid` with a wall from each obstacle to the right of `heading` (rad), so a
+    path going that way passes every obstacle on its left: a rule a policy can copy from what
+    its laser sees, where the shorter side of an obstacle near the line only the map shows."""
     fenced = OccupancyGrid(grid.occupied.copy(), grid.origin, grid.resolution)
     right = np.array([math.sin(heading), -math.cos(heading)])
-    towards = right if side == "right" else -right
     for xy in obstacles_xy:
-        fenced.add_box(np.asarray(xy) + towards * reach / 2, heading, (0.01, reach / 2), inflate)
+        fenced.add_box(np.asarray(xy) + right * reach / 2, heading, (0.01, reach / 2), inflate)
     return fenced
-
-
-def outer_side(start_xy, goal_xy, normal_y: float) -> Literal["right", "left"]:
-    """Which side of the way from `start_xy` to `goal_xy` faces away from the station's normal
-    line y = `normal_y` (the station faces -x): fenced there, a path passes obstacles on the
-    side towards that line, the way it turns into the final approach."""
-    ahead = np.asarray(goal_xy, float) - np.asarray(start_xy, float)
-    left = np.array([-ahead[1], ahead[0]])
-    outward = np.array([0.0, 1.0 if start_xy[1] >= normal_y else -1.0])
-    return "left" if float(left @ outward) > 0 else "right"
 
 
 def astar(

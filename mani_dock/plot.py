@@ -1,6 +1,8 @@
 """The paper's Fig. 5 from TensorBoard logs: average score and episode length of the training
 episodes completed in each window of 10k environment steps, one line per run, and beside them
-the share of those episodes that docked (a sparse and a shaped score are not on one scale).
+the share of those episodes that docked (a sparse and a shaped score are not on one scale) and
+of the steps that saw the pattern. The JSON also bins the rest of the learning log: crash and
+time-out rates, the extrinsic reward per step, the critic's explained variance, the entropy.
 
     python -m mani_dock.plot runs/ppo_sparse runs/ppo_bc runs/ppo_shaped --out results/fig5.png
 
@@ -24,6 +26,16 @@ import tyro
 from mani_dock.learning.evaluation import save_figure
 
 SCORE_TAG, LENGTH_TAG, DOCKED_TAG = "train/return", "train/episode_len", "train/success_once"
+# the learning log beside the paper's two curves, binned the same way: what went on before a
+# policy docked (the pattern kept in sight, approached) and how PPO itself fared
+LEARNING_TAGS = {
+    "crashed": "train/fail_once",
+    "timed_out": "train/timed_out",
+    "detected": "train/detected",
+    "extrinsic_reward": "train/extrinsic_reward",
+    "explained_variance": "losses/explained_variance",
+    "entropy": "losses/entropy",
+}
 
 
 def read_scalars(run: Path, tag: str) -> tuple[np.ndarray, np.ndarray]:
@@ -114,23 +126,32 @@ def main(args: Args) -> dict:
             docked_steps=docked[0].tolist(),
             docked=docked[1].tolist(),
         )
+        for key, tag in LEARNING_TAGS.items():
+            ends, means = window_means(*read_scalars(run, tag), args.window)
+            curves[label] |= {f"{key}_steps": ends.tolist(), key: means.tolist()}
 
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (left, middle, right) = plt.subplots(1, 3, figsize=(16, 4))
+    fig, (left, middle, right, seen) = plt.subplots(1, 4, figsize=(21, 4))
     for label, c in curves.items():
         left.plot(np.asarray(c["steps"]) / 1000, c["score"], marker=".", label=label)
         middle.plot(np.asarray(c["docked_steps"]) / 1000, c["docked"], marker=".", label=label)
         right.plot(np.asarray(c["steps"]) / 1000, c["episode_len"], marker=".", label=label)
+        if "detected" in c:  # curves of older plots lack the learning log
+            steps = np.asarray(c["detected_steps"]) / 1000
+            seen.plot(steps, c["detected"], marker=".", label=label)
     left.set(xlabel="environment steps (k)", ylabel="average episode score", title="Score")
     middle.set(xlabel="environment steps (k)", ylabel="episodes docked", title="Docked")
     middle.set_ylim(-0.02, 1.02)
     right.set(xlabel="environment steps (k)", ylabel="average episode length (steps)")
     right.set_title("Episode length")
-    for ax in (left, middle, right):
+    seen.set(xlabel="environment steps (k)", ylabel="steps with the pattern detected")
+    seen.set_title("Pattern in sight")
+    seen.set_ylim(-0.02, 1.02)
+    for ax in (left, middle, right, seen):
         ax.grid(alpha=0.3)
         ax.legend()
     save_figure(fig, args.out)

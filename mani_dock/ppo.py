@@ -1,16 +1,11 @@
 """PPO for MobileDock-v1 with the paper's shaped reward (or the sparse one), CleanRL style.
 
-    python -m mani_dock.ppo                       # shaped reward, oracle detector, CPU envs
-    python -m mani_dock.ppo --reward sparse       # the paper's plain-PPO baseline
-    python -m mani_dock.ppo --reward sparse --bc-demos data/demos/expert.npz --bc-coef 0.5 \
-        --control-mode pd_base_vel_tilt_delta      # the paper's PPO + BC baseline
-    python -m mani_dock.ppo --bc-demos data/demos/expert_tilt_pos.npz --bc-coef 0.5 \
-        --bc-steps 150000 --exp-name ppo_shaped_bc  # annealed BC from scratch
-    python -m mani_dock.ppo --exp-name ppo_shaped_dart --init-from runs/bc_dart/policy.pt \
-        --bc-demos data/demos/dart_tilt_pos.npz --bc-coef 0.5 --no-curriculum \
-        --learning-rate 1e-4 --total-timesteps 120000 --eval-every 30 --eval-episodes 8
-        # from a cloned policy (mani_dock.bc): what models/ppo_shaped.pt came from
-    python -m mani_dock.ppo --exp-name NAME --resume
+    python -m mani_dock.ppo                       # the paper's method: shaped reward, random
+                                                  # weights, start curriculum (models/ppo_paper.pt)
+    python -m mani_dock.ppo --reward sparse --exp-name ppo_sparse    # plain PPO, the baseline
+    python -m mani_dock.ppo --reward sparse --bc-demos D.npz --bc-coef 0.5 --exp-name ppo_bc
+                                                  # PPO + BC, the paper's other baseline
+    python -m mani_dock.ppo --exp-name NAME --resume   # continue a killed run (same options)
 
 Writes runs/NAME/args.json, runs/NAME/ckpt.pt (everything to resume), runs/NAME/policy.pt (the
 policy alone, for `mani_dock.evaluate`) and policy_<step>.pt at every evaluation, all
@@ -39,9 +34,9 @@ from mani_dock.learning.agent import DockingAgent
 from mani_dock.learning.curriculum import StartCurriculum
 from mani_dock.learning.demos import load_demos, to_branches
 from mani_dock.learning.envs import (
-    LEGACY_LIDAR_POOLING,
     DockVectorEnv,
     EnvConfig,
+    detection_columns,
     resolve_control_mode,
 )
 from mani_dock.learning.policies import load_policy_file, network_options, policy_payload
@@ -54,11 +49,12 @@ from mani_dock.runs import (
     start_run_folder,
 )
 from mani_dock.task.actions import DEFAULT_STEPS
+from mani_dock.task.reward import extrinsic_reward_of_vectors
 
 
 @dataclass
 class Args:
-    exp_name: str = "ppo_shaped"
+    exp_name: str = "ppo_paper"
     """run name: runs/<exp_name>/"""
     seed: int = 0
     reward: Literal["shaped", "sparse"] = "shaped"
@@ -68,12 +64,9 @@ class Args:
     """who finds the pattern for the reward and the observation"""
     discrete: bool = False
     """the paper's discrete actions instead of continuous [v, omega, tilt]"""
-    detection_memory: bool = False
+    detection_memory: bool = True
     """give the policy the env's memory of its last detection (needed to tell "never seen" from
     "just lost" the station; demonstrations and --init-from policies must match)"""
-    lidar_pooling: Literal["min", "interpolate"] = "min"
-    """how laser beams read the scan (MobileDock-v1's lidar_pooling; demonstrations and
-    --init-from policies must match)"""
     near_range_m: float = 0.0
     """> 0: the network also reads the laser's proximity within this range (DockingAgent;
     --init-from policies must match)"""
@@ -91,7 +84,8 @@ class Args:
     """parallel envs: processes on the CPU (4 beat 2 on a 2-core machine), or one GPU batch"""
     num_steps: int = 128
     """rollout length per env per iteration"""
-    total_timesteps: int = 300_000
+    total_timesteps: int = 358_400
+    """the paper's budget: 350k env steps (700 iterations of 512)"""
     learning_rate: float = 3e-4
     anneal_lr: bool = True
     gamma: float = 0.99
@@ -104,7 +98,7 @@ class Args:
     max_grad_norm: float = 0.5
     target_kl: float = 0.1
     """stop an update early when the policy moved further than this"""
-    eval_every: int = 60
+    eval_every: int = 50
     """iterations between evaluations (0: never)"""
     eval_episodes: int = 4
     capture_video: bool = True
@@ -123,10 +117,6 @@ class Args:
     """the first iterations fit the critic's head alone on the policy's fixed features and
     leave the policy as it is: a policy from --init-from starts with an untrained critic, whose
     first advantages are noise"""
-    freeze_state_norm: bool = False
-    """keep the observation statistics the policy starts with instead of merging every rollout
-    into them: under a policy from --init-from they otherwise drift (by up to 0.27 std and 1.5x
-    the spread over 120k steps from models/bc_sd.pt), moving its inputs while it is trained"""
     runs_dir: Path = Path("runs")
     resume: bool = False
     device: str = "auto"
@@ -137,42 +127,32 @@ class Args:
     curriculum: bool = True
     """start training episodes close to and facing the station, widening to the full start
     region as the policy docks (mani_dock.learning.curriculum); evaluation uses the full one"""
-    train_episode_steps: int = 500
+    train_episode_steps: int = 300
     """step limit of training episodes (evaluation keeps the paper's 1000 steps = 100 s)"""
     env_kwargs: dict[str, int] = field(default_factory=dict)
     """extra MobileDock-v1 kwargs, e.g. max_episode_steps for quick tests"""
 
-
-# options that runs saved before they existed had at another value than today's default
-LEGACY_DEFAULTS = {"lidar_pooling": LEGACY_LIDAR_POOLING}
 
 # what the network and its observations are: an --init-from policy must share them
 NETWORK_ARGS = (
     "discrete",
     "control_mode",
     "detection_memory",
-    "lidar_pooling",
     "near_range_m",
     "laser_memory",
 )
 
-# options a resumed run must keep
-RUN_DEFINING_ARGS = (
-    "reward",
-    *NETWORK_ARGS,
-    "num_envs",
-    "num_steps",
-    "obstacles",
-    "detector",
-    "shield",
-    "bc_demos",
-    "bc_coef",
-    "bc_steps",
-    "collision_penalty",
-    "curriculum",
-    "train_episode_steps",
-    "critic_warmup_iters",
-    "freeze_state_norm",
+# what a resumed run may change: how long it goes on, how it is watched, where it runs; every
+# other option is the run's and is refused on --resume if it differs
+RESUMABLE_ARGS = (
+    "resume",
+    "total_timesteps",
+    "eval_every",
+    "eval_episodes",
+    "capture_video",
+    "device",
+    "runs_dir",
+    "exp_name",
 )
 
 
@@ -229,7 +209,7 @@ def main(args: Args) -> dict:
         raise SystemExit("--ent-coef and --vf-coef must be >= 0 and --update-epochs >= 1")
     if args.curriculum and args.obstacles:
         raise SystemExit(
-            "the start curriculum begins 0.5-1 m out, too near for a row of obstacles: "
+            "the start curriculum begins 0.3-0.5 m out, too near for a row of obstacles: "
             "--obstacles needs --no-curriculum"
         )
     if args.bc_coef < 0:
@@ -249,19 +229,17 @@ def main(args: Args) -> dict:
     if args.resume:  # check the run before starting any env
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
         now, defaults = arg_strings(args), arg_strings(Args())
-        for key in RUN_DEFINING_ARGS:
+        for key in [k for k in now if k not in RESUMABLE_ARGS]:
             # a key older runs lack was at its default then
-            saved = state["args"].get(key, LEGACY_DEFAULTS.get(key, defaults[key]))
+            saved = state["args"].get(key, defaults[key])
             if saved != now[key]:
-                raise SystemExit(f"--resume: this run was made with {key}={saved}")
+                raise SystemExit(f"--resume: this run was made with {key}={saved}, not {now[key]}")
     control_mode = resolve_control_mode(args.control_mode, args.discrete)
     init = None
     if args.init_from is not None:
         init = load_policy_file(args.init_from, device)
         defaults = arg_strings(Args())
-        made_with = {
-            k: init["args"].get(k, LEGACY_DEFAULTS.get(k, defaults[k])) for k in NETWORK_ARGS
-        }
+        made_with = {k: init["args"].get(k, defaults[k]) for k in NETWORK_ARGS}
         this_run = {k: arg_strings(args)[k] for k in NETWORK_ARGS} | {"control_mode": control_mode}
         if made_with != this_run:
             raise SystemExit(
@@ -284,14 +262,6 @@ def main(args: Args) -> dict:
             f"--bc-demos were recorded with laser_memory={demos['meta']['laser_memory']}; this "
             f"run has --laser-memory {args.laser_memory}"
         )
-    if demos is not None:
-        demo_pooling = demos["meta"].get("lidar_pooling", LEGACY_LIDAR_POOLING)
-        if demo_pooling != args.lidar_pooling:
-            raise SystemExit(
-                f"--bc-demos were recorded with lidar_pooling={demo_pooling}; this run has "
-                f"--lidar-pooling {args.lidar_pooling}"
-            )
-
     config = EnvConfig(
         num_envs=args.num_envs,
         obstacles=args.obstacles,
@@ -299,7 +269,6 @@ def main(args: Args) -> dict:
         discrete=args.discrete,
         control_mode=control_mode,
         detection_memory=args.detection_memory,
-        lidar_pooling=args.lidar_pooling,
         laser_memory=args.laser_memory,
         shield=args.shield,
         reward_mode="normalized_dense" if args.reward == "shaped" else "sparse",
@@ -361,6 +330,15 @@ def main(args: Args) -> dict:
         envs.set_start_ranges(**curriculum.ranges())
 
     n, t_len = args.num_envs, args.num_steps
+    # what the robot saw each step, whatever the reward: the paper's phases (the pattern kept in
+    # sight, approached, docked) show in these before a policy docks
+    det_cols = slice(*detection_columns(envs.task_attr("lidar").beams))
+    reward_terms = (
+        tuple(obs_space["rgb"].shape[1::-1]),
+        envs.task_attr("max_pattern_area"),
+        envs.task_attr("reward_max_steps"),
+    )
+    detected, extrinsic = (torch.zeros((t_len, n), device=device) for _ in range(2))
     rgb_buf = torch.zeros((t_len, n, *obs_space["rgb"].shape), dtype=torch.uint8, device=device)
     state_buf = torch.zeros((t_len, n, obs_space["state"].shape[0]), device=device)
     act_shape = envs.single_action_space.shape
@@ -388,6 +366,9 @@ def main(args: Args) -> dict:
             actions[step], logprobs[step], values[step] = action, logp, value
             out = envs.step(agent.env_action(action))
             obs, rewards[step] = out["obs"], out["reward"]
+            seen = out["final_obs"]["state"][:, det_cols]  # what this step's reward was of
+            detected[step] = seen[:, 0]
+            extrinsic[step] = extrinsic_reward_of_vectors(seen, *reward_terms)
             next_done = (out["terminated"] | out["truncated"]).float()
             cut = out["truncated"] & ~out["terminated"]  # a time limit: the episode goes on
             final_values[step] = 0.0
@@ -400,6 +381,8 @@ def main(args: Args) -> dict:
                 for key in ("return", "episode_len", "success_once", "fail_once"):
                     if key in ep:
                         writer.add_scalar(f"train/{key}", ep[key], global_step)
+                timed_out = not (ep["success_once"] or ep["fail_once"])
+                writer.add_scalar("train/timed_out", float(timed_out), global_step)
                 if curriculum is not None and curriculum.record(ep["success_once"] > 0):
                     envs.set_start_ranges(**curriculum.ranges())
             global_step += n
@@ -463,10 +446,11 @@ def main(args: Args) -> dict:
             if not warmup and args.target_kl and approx_kl > args.target_kl:
                 break
         # new observation statistics only between updates, so each update's ratios are exact
-        if not args.freeze_state_norm:
-            agent.state_norm.update(b_state)
+        agent.state_norm.update(b_state)
         var_y = b_returns.var()
         explained = float("nan") if var_y == 0 else 1 - (b_returns - b_values).var() / var_y
+        writer.add_scalar("train/detected", detected.mean().item(), global_step)
+        writer.add_scalar("train/extrinsic_reward", extrinsic.mean().item(), global_step)
         writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], global_step)
         if curriculum is not None:
             writer.add_scalar("charts/curriculum_level", curriculum.level, global_step)

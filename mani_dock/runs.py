@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
 import os
@@ -58,6 +60,21 @@ def start_run_folder(run: Path, args: Any) -> None:
     """Make a new run's folder and write its options to args.json."""
     run.mkdir(parents=True, exist_ok=True)
     (run / "args.json").write_text(json.dumps(arg_strings(args), indent=1))
+
+
+@contextlib.contextmanager
+def folder_lock(folder: Path):
+    """Hold `folder` for this process: a second job into it is refused by name (the lock goes
+    with the process, so a killed job leaves none behind)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".lock", "w") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise SystemExit(
+                f"{folder} is in use by another job: wait for it or pick another"
+            ) from None
+        yield
 
 
 def save_atomic(path: Path, payload: dict) -> None:

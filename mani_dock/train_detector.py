@@ -100,20 +100,9 @@ class Args:
     """cap iterations per epoch (0: the whole training set); for smoke tests"""
 
 
-# what --resume must find unchanged
-RUN_DEFINING_ARGS = (
-    "arch",
-    "min_size",
-    "input_hw",
-    "anchor_scales",
-    "anchor_sizes",
-    "rpn_proposals",
-    "box_batch_size",
-    "batch_size",
-    "epochs",
-    "seed",
-    "data",
-)
+# what a resumed run may change (where it runs, how often it validates); every other option
+# is the run's and is refused on --resume if it differs
+RESUMABLE_ARGS = ("resume", "out", "val_every", "workers", "device", "threads")
 
 
 def model_kwargs(args: Args) -> dict:
@@ -270,8 +259,8 @@ def main(args: Args) -> dict:
         now = arg_strings(args)
         # runs from before these options had torchvision's own
         older = {"input_hw": str(SSD_INPUT_HW)}
-        for key in RUN_DEFINING_ARGS:
-            was = saved.get(key, older.get(key, "None"))
+        for key in [k for k in now if k not in RESUMABLE_ARGS]:
+            was = saved.get(key, older.get(key, arg_strings(Args(args.data, args.out))[key]))
             if was != now[key]:
                 raise SystemExit(f"--resume: {key} was {was!r} in this run, now {now[key]!r}")
         weights, weights_path = None, None  # the checkpoint has every weight

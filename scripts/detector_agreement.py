@@ -20,7 +20,7 @@ from torchvision.ops import box_iou
 
 import mani_dock  # noqa: F401
 from mani_dock.expert import DockingExpert
-from mani_dock.perception.detection import CameraFrame, make_detector
+from mani_dock.task.detection import CameraFrame, make_detector
 
 
 @dataclass

@@ -49,7 +49,7 @@ def test_proximity_is_zero_beyond_the_near_range_and_one_at_the_scanner():
 
 
 def test_the_proximity_branch_reads_the_laser_columns_of_the_flat_state():
-    from mani_dock.learning.envs import EnvConfig, _dock_env, laser_columns
+    from mani_dock.learning.envs import EnvConfig, _dock_env, detection_columns, laser_columns
 
     env = _dock_env(EnvConfig(num_envs=1, detection_memory=True))
     try:
@@ -58,6 +58,14 @@ def test_the_proximity_branch_reads_the_laser_columns_of_the_flat_state():
         ranges = env.unwrapped.lidar_ranges()  # the same scene, only the laser rendered
         assert torch.allclose(obs["state"][:, start:stop], ranges, atol=1e-4)
         assert obs["state"].shape[1] == stop + 12  # then detection and its memory
+        assert detection_columns() == (stop, stop + 6)  # what PPO's learning log reads
+        found = 0
+        for seed in range(5, 15):  # starts with the pattern in view and out of it
+            obs, _ = env.reset(seed=seed)
+            seen = env.unwrapped.detect_pattern().to_vector(128, 96)
+            assert torch.allclose(obs["state"][:, stop : stop + 6], seen, atol=1e-5)
+            found += int(seen[0, 0])
+        assert 0 < found < 10
     finally:
         env.close()
 

@@ -100,17 +100,6 @@ def test_bc_fits_the_demos_resumes_and_seeds_ppo(tmp_path, dart_demos, capsys, p
     assert {"critic.weight", "critic.bias"} <= moved
     assert moved <= {"critic.weight", "critic.bias"} | {k for k in cloned if "state_norm" in k}
     assert any("state_norm" in k for k in moved)  # the observation statistics merged rollouts
-    frozen = {**tiny, "exp_name": "frozen"}
-    ppo_main(
-        ppo_args(
-            tmp_path, **frozen, init_from=policy, critic_warmup_iters=1, freeze_state_norm=True
-        )
-    )
-    kept = torch.load(tmp_path / "frozen" / "policy.pt", weights_only=True)["agent"]
-    assert {k for k in cloned if not torch.equal(cloned[k], kept[k])} == {
-        "critic.weight",
-        "critic.bias",
-    }
 
 
 def test_bc_refuses_bad_input_before_any_work(tmp_path):
@@ -179,6 +168,19 @@ def test_a_killed_recording_resumes_where_it_stopped(tmp_path, dart_demos, monke
         resumed["meta"]["episodes"] == 2
         and resumed["meta"]["obs_shapes"] == (whole["meta"]["obs_shapes"])
     )
+    # a finished file is never overwritten: the same options are done, others refused
+    with pytest.raises(SystemExit, match="already recorded with these options"):
+        expert_module.main(ExpertArgs(**args))
+    with pytest.raises(SystemExit, match="differs in: seed"):
+        expert_module.main(ExpertArgs(**{**args, "seed": 4}))
+    # nor is a parts folder this command did not make emptied
+    stranger = tmp_path / "other.parts"
+    stranger.mkdir()
+    (stranger / "notes.txt").write_text("mine")
+    with pytest.raises(SystemExit, match="not a recording in progress"):
+        expert_module.main(ExpertArgs(**{**args, "record": tmp_path / "other.npz"}))
+    assert (stranger / "notes.txt").read_text() == "mine"
+    assert seeds == [3, 4, 4]  # no episode ran for any of the three
 
 
 def test_recording_with_the_detector_in_the_loop(tmp_path, dart_demos):

@@ -9,15 +9,15 @@ import torch
 from torchvision.ops import box_iou
 
 from mani_dock.expert import DockingExpert
-from mani_dock.perception.detection import (
+from mani_dock.perception.classical import ClassicalDetector
+from mani_dock.perception.model import build_model, load_checkpoint, save_checkpoint
+from mani_dock.task.detection import (
     CameraFrame,
-    ClassicalDetector,
     Detections,
     OracleDetector,
     make_detector,
     mask_boxes,
 )
-from mani_dock.perception.model import build_model, load_checkpoint, save_checkpoint
 from mani_dock.task.projection import docked_view, head_camera_pose
 
 

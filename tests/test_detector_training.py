@@ -101,6 +101,9 @@ def test_refusals(tiny_dataset, two_epoch_run, tmp_path):
         _train(tiny_dataset, two_epoch_run, epochs=3, resume=True)
     with pytest.raises(SystemExit, match="input_hw"):
         _train(tiny_dataset, two_epoch_run, epochs=2, input_hw=(320, 320), resume=True)
+    for changed in (dict(optimizer="sgd"), dict(lr=50.0)):  # refused, not ignored
+        with pytest.raises(SystemExit, match=f"--resume: {next(iter(changed))} was"):
+            _train(tiny_dataset, two_epoch_run, epochs=2, resume=True, **changed)
     with pytest.raises(SystemExit, match="--input-hw is SSDlite's"):
         _train(tiny_dataset, tmp_path / "e", epochs=1, arch="fasterrcnn_mobilenet_v3_large_320_fpn")
     (tmp_path / "notcoco" / "images").mkdir(parents=True)
@@ -139,6 +142,18 @@ def test_eval_reports_map_speed_and_onnx(tiny_dataset, two_epoch_run, tmp_path, 
     assert json.loads((tmp_path / "res.json").read_text()) == json.loads(
         capsys.readouterr().out.strip().splitlines()[-1]
     )
+    # --onnx-check alone exports to a scratch file: nothing is left beside the checkpoint
+    alone = eval_detector.main(
+        eval_detector.Args(
+            checkpoint=two_epoch_run / "best.pt",
+            data=tiny_dataset,
+            split="train",
+            timing_images=1,
+            onnx_check=True,
+        )
+    )
+    assert "onnx_ms_per_image" in alone and "onnx" not in alone
+    assert not list(two_epoch_run.glob("*.onnx"))
 
 
 def test_anchor_scales_and_init_from(tiny_dataset, two_epoch_run, tmp_path, capsys):

@@ -1,6 +1,5 @@
 """ManiSkill's own env-test patterns, applied to MobileDock-v1, plus the task's physics."""
 
-import dataclasses
 import math
 import subprocess
 import sys
@@ -209,23 +208,16 @@ def test_time_limit():
 
 def test_lidar_matches_a_wall_at_known_distance_and_angle(state_env):
     """Face the station's wall (x = 0) from 2 m at 20 degrees; beams that hit the open wall read
-    its distance along the beam ("interpolate") or the nearest point of their sector ("min")."""
+    the nearest point of their sector."""
     u = state_env.unwrapped
     state_env.reset(seed=0)
     yaw = math.radians(20)
     x, y = -2.0, u.room_min[0, 1].item() + 2.0  # clear of the station, well inside the room
     u.agent.robot.set_qpos(torch.tensor([[x, y, yaw, 0.3]]))
     pooled = u.lidar_ranges()[0].numpy()
-    default = u.lidar
-    try:
-        u.lidar = dataclasses.replace(default, pooling="interpolate")
-        along_ray = u.lidar_ranges()[0].numpy()
-    finally:
-        u.lidar = default
     laser_x = x + 0.255 * math.cos(yaw)
     laser_y = y + 0.255 * math.sin(yaw)
     angles = yaw + u.lidar.beam_angles()
-    expected = -laser_x / np.cos(angles)
     hit_y = laser_y + np.tan(angles) * -laser_x
     use = (
         (np.abs(angles) < math.radians(60))
@@ -233,14 +225,11 @@ def test_lidar_matches_a_wall_at_known_distance_and_angle(state_env):
         & (hit_y > u.room_min[0, 1].item() + 0.1)
     )
     assert use.sum() > 10
-    assert np.abs(along_ray[use] - expected[use]).max() < 0.02
     # the wall point nearest the laser within half a beam spacing of the ray
     nearest = np.maximum(np.abs(angles) - u.lidar.beam_spacing() / 2, 0.0)
     expected_min = -laser_x / np.cos(nearest)
     assert np.abs(pooled[use] - expected_min[use]).max() < 0.03
-    assert (pooled <= along_ray + 0.005).all()
-    for ranges in (pooled, along_ray):
-        assert (ranges <= u.lidar.max_range).all() and (ranges > 0).all()
+    assert (pooled <= u.lidar.max_range).all() and (pooled > 0).all()
 
 
 def test_success_at_dock_pose_and_sparse_reward(state_env):

@@ -74,6 +74,23 @@ def test_episode_csv_drops_a_row_cut_short(tmp_path):
     assert set(rows[0]) == set(EPISODE_FIELDS)
 
 
+def test_a_task_on_file_twice_counts_once(tmp_path):
+    path = tmp_path / "episodes.csv"
+    write_episodes(path, [_row(0), _row(1), {**_row(1), "success": False}])
+    rows = read_episodes(path)
+    assert [r["episode"] for r in rows] == [0, 1] and rows[1] == _row(1)
+
+
+def test_a_second_job_into_one_folder_is_refused(tmp_path):
+    from mani_dock.runs import folder_lock
+
+    refused = pytest.raises(SystemExit, match="in use by another job")
+    with folder_lock(tmp_path / "eval"), refused:
+        main(Args(policy="expert", episodes=1, out=tmp_path / "eval"))
+    with folder_lock(tmp_path / "eval"):  # released with its holder
+        pass
+
+
 def test_expert_protocol_resumes_and_refuses_another_config(tmp_path, capsys):
     out = tmp_path / "expert"
     base = dict(policy="expert", episodes=2, seed=3, out=out, time_limit_s=40.0, furniture=0)
@@ -115,7 +132,7 @@ def test_videos_of_the_first_tasks_only(tmp_path):
     out = tmp_path / "v"
     main(
         Args(
-            checkpoint=root / "models/bc_memory.pt",
+            checkpoint=root / "models/bc_sd.pt",
             episodes=2,
             videos=1,
             time_limit_s=1.0,

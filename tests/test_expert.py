@@ -4,13 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from mani_dock import expert as expert_module
 from mani_dock.expert import Args, DockingExpert, main
 
 
 @pytest.mark.parametrize(
     ("detour", "smooth_dock"),
-    [(None, False), ("left", False), ("left", True), ("inside", True)],
+    [(None, False), ("left", False), ("left", True)],
 )
 def test_expert_docks_around_obstacles(capsys, detour, smooth_dock):
     summary = main(
@@ -19,7 +18,6 @@ def test_expert_docks_around_obstacles(capsys, detour, smooth_dock):
             obstacles=2,  # two in every task: a free way round them is always left
             seed=0,
             detour_left=detour == "left",
-            detour_inside=detour == "inside",
             smooth_dock=smooth_dock,
         )
     )
@@ -28,40 +26,6 @@ def test_expert_docks_around_obstacles(capsys, detour, smooth_dock):
     assert summary["mean_obstacles_placed"] == 2.0
     assert 3.0 < summary["mean_time_s"] < 100.0
     assert capsys.readouterr().out.strip().splitlines()[-1].startswith("{")
-
-
-def test_replanning_from_the_staging_cell_aims_at_the_staging_point(monkeypatch):
-    """A learner that drove to the staging point leaves the expert a one-cell plan (DAgger)."""
-    staging = np.array([1.0, 0.0])
-    expert = DockingExpert.__new__(DockingExpert)  # no env: the planner is stubbed
-    expert.env = SimpleNamespace(agent=SimpleNamespace(base_pose_2d=torch.tensor([[1.0, 0.0, 0]])))
-    expert.grids, expert.staging, expert.phase = [None], staging, "drive"
-    monkeypatch.setattr(expert_module, "astar", lambda grid, start, goal: [staging.copy()])
-    expert.replan()
-    assert len(expert.path) == 1 and np.allclose(expert.path[0], staging)
-
-
-@pytest.mark.parametrize(
-    ("phase", "pose", "after"),
-    [
-        ("align", [1.0, 0.0, 0.5], "align"),  # at the staging point: go on aligning
-        ("align", [0.5, 0.4, 0.5], "drive"),  # moved away from it
-        ("approach", [1.2, 0.02, 0.05], "approach"),  # on the line, facing the station
-        ("approach", [1.2, 0.3, 0.0], "drive"),  # pushed off the line
-        ("approach", [0.7, 0.0, 0.0], "drive"),  # back behind the staging point
-        ("approach", [1.2, 0.0, 0.6], "align"),  # on the line, turned away
-    ],
-)
-def test_replanning_after_a_learner_drove_restores_the_phase(monkeypatch, phase, pose, after):
-    """DAgger: the expert labels states another driver left it in from where the robot is."""
-    staging = np.array([1.0, 0.0])
-    expert = DockingExpert.__new__(DockingExpert)
-    base = SimpleNamespace(base_pose_2d=torch.tensor([pose]))
-    expert.env = SimpleNamespace(agent=base, docking_heading=0.0)
-    expert.grids, expert.staging, expert.phase = [None], staging, phase
-    monkeypatch.setattr(expert_module, "astar", lambda grid, start, goal: [staging.copy()])
-    expert.replan()
-    assert expert.phase == after
 
 
 def _funnel_expert(pose, phase="drive"):
@@ -92,8 +56,6 @@ def _funnel_expert(pose, phase="drive"):
 def test_the_docking_funnel(pose, inside):
     expert = _funnel_expert(pose)
     assert expert.in_funnel(*pose) is inside
-    expert.replan()  # DAgger: the phase follows from the pose alone
-    assert expert.phase == ("approach" if inside else "drive")
 
 
 def test_the_funnel_needs_a_free_line_to_the_station():
@@ -113,8 +75,3 @@ def test_a_blocked_looking_line_at_the_staging_point_still_docks_in():
     expert.env.pattern_spec = SimpleNamespace(centre_height=0.5)
     action = expert._act()
     assert expert.phase == "approach" and action[0] > 0
-
-
-def test_two_detour_rules_are_refused_before_any_work():
-    with pytest.raises(SystemExit, match="--detour-left and --detour-inside"):
-        main(Args(episodes=1, obstacles=1, detour_left=True, detour_inside=True))

@@ -3,6 +3,7 @@
 import filecmp
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -133,6 +134,16 @@ def test_killed_run_resumes_to_the_same_result(reference, tmp_path):
     made = len(list((out / "labels").glob("*.json")))
     assert 3 <= made < 8, made
     assert not (out / "annotations").exists()
+    generate(_args(out))
+    _same_tree(reference, out)
+
+
+def test_a_truncated_image_is_made_again(reference, tmp_path):
+    out = tmp_path / "cut"
+    shutil.copytree(reference, out)
+    shutil.rmtree(out / "annotations")  # as a run that has not assembled yet
+    image = out / "images" / "000002.png"
+    image.write_bytes(image.read_bytes()[:200])
     generate(_args(out))
     _same_tree(reference, out)
 

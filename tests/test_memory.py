@@ -75,12 +75,10 @@ def _fake_demos(
     memory: bool,
     steps: int = 5,
     control_mode="pd_base_vel_tilt_pos",
-    pooling: str | None = None,
 ):
     from mani_dock.learning.demos import save_demos
 
     state_dim = 10 + 6 * memory
-    pooled = {} if pooling is None else dict(lidar_pooling=pooling)
     save_demos(
         path,
         rgb=np.zeros((steps, 4, 4, 3), np.uint8),
@@ -91,7 +89,6 @@ def _fake_demos(
             control_mode=control_mode,
             detection_memory=memory,
             obs_shapes=dict(rgb=[4, 4, 3], state=[state_dim]),
-            **pooled,
         ),
     )
     return path
@@ -126,27 +123,8 @@ def test_ppo_refuses_demos_or_weights_with_other_memory(tmp_path, ppo_args):
     assert not (tmp_path / "tiny").exists()
 
 
-def test_lidar_pooling_of_demos_and_shipped_policies_is_kept(tmp_path, ppo_args):
-    """Demos recorded before lidar pooling existed read along the ray: PPO with today's
-    default (min) refuses them, and the older shipped policies evaluate as they were trained."""
-    from mani_dock.learning.demos import load_demos
-    from mani_dock.learning.policies import PPOPolicy
-    from mani_dock.ppo import main
-
-    old = _fake_demos(tmp_path / "old.npz", memory=False)
-    with pytest.raises(SystemExit, match="lidar_pooling=interpolate"):
-        main(ppo_args(tmp_path, bc_demos=(old,), bc_coef=0.5, control_mode="pd_base_vel_tilt_pos"))
-    new = _fake_demos(tmp_path / "new.npz", memory=False, pooling="min")
-    with pytest.raises(SystemExit, match="lidar_pooling"):
-        load_demos([old, new])
-    root = Path(__file__).resolve().parents[1] / "models"
-    assert PPOPolicy(root / "bc_memory.pt").lidar_pooling == "interpolate"  # an older one
-    assert PPOPolicy(root / "ppo_shaped.pt").lidar_pooling == "min"  # today's
-
-
 def test_a_set_of_demo_files_is_saved_as_one_string():
     from dataclasses import dataclass
-    from pathlib import Path
 
     from mani_dock.runs import arg_strings
 
@@ -158,42 +136,3 @@ def test_a_set_of_demo_files_is_saved_as_one_string():
 
     saved = arg_strings(Options())
     assert saved == dict(demos="a.npz b.npz", one="a.npz", steps="(1, 2)")
-
-
-def test_dagger_the_learner_drives_the_expert_labels(tmp_path):
-    """With --rollout the learner's actions move the robot while the expert's are recorded:
-    the same start and first label as a plain recording, then other states."""
-    from mani_dock.expert import Args, main
-    from mani_dock.learning.demos import load_demos
-
-    root = Path(__file__).resolve().parents[1]
-    common = dict(
-        episodes=1,
-        seed=4,
-        obstacles=1,
-        furniture=0,
-        control_mode="pd_base_vel_tilt_pos",
-        blind_search=True,
-        detour_left=True,
-        detection_memory=True,
-    )
-    main(Args(**common, record=tmp_path / "expert.npz"))
-    main(
-        Args(
-            **common,
-            record=tmp_path / "dagger.npz",
-            rollout=root / "models/bc_detour.pt",
-            rollout_steps=20,
-        )
-    )
-    plain, dagger = load_demos(tmp_path / "expert.npz"), load_demos(tmp_path / "dagger.npz")
-    assert dagger["meta"]["rollout"].endswith("bc_detour.pt")
-    assert torch.equal(plain["state"][0], dagger["state"][0])
-    assert torch.allclose(plain["actions"][0], dagger["actions"][0])
-    assert not torch.allclose(plain["state"][1:4], dagger["state"][1:4])
-    # a policy of another laser, or a rollout without a recording: refused before any work
-    with pytest.raises(SystemExit, match="lidar_pooling"):
-        main(Args(**common, record=tmp_path / "x.npz", rollout=root / "models/bc_memory.pt"))
-    with pytest.raises(SystemExit, match="needs --record"):
-        main(Args(**{**common, "detection_memory": False}, rollout=root / "models/bc_detour.pt"))
-    assert not (tmp_path / "x.npz").exists()

@@ -1,6 +1,6 @@
 import numpy as np
 
-from mani_dock.planning import OccupancyGrid, astar, fence_beside, outer_side
+from mani_dock.planning import OccupancyGrid, astar, fence_beside
 
 
 def test_astar_goes_around_a_box():
@@ -50,24 +50,6 @@ def test_fence_makes_the_path_pass_obstacles_on_their_left():
         fenced = fence_beside(grid, [obstacle], heading, inflate=0.3)
         assert _side(astar(fenced, start, goal), obstacle, ahead) > 0
         assert not grid.occupied[grid.to_cell(obstacle - 1.0 * np.array([-ahead[1], ahead[0]]))]
-
-
-def test_the_inside_detour_passes_obstacles_towards_the_normal_line():
-    """The station faces -x from the origin. From a start left of its normal line (+y, seen
-    driving towards it) the fence goes on the left, so the path passes the obstacle on its
-    right, between it and the line; mirrored from the other side."""
-    goal = np.array([0.0, 0.0])
-    for start_y in (1.0, -1.0):
-        start = np.array([-2.5, start_y])
-        obstacle = start + 0.5 * (goal - start)
-        ahead = (goal - start) / np.linalg.norm(goal - start)
-        side = outer_side(start, goal, normal_y=0.0)
-        assert side == ("left" if start_y > 0 else "right")
-        grid = OccupancyGrid.empty((-3.0, -2.0), (1.0, 2.0), resolution=0.05)
-        grid.add_box(obstacle, 0.0, (0.15, 0.15), inflate=0.3)
-        fenced = fence_beside(grid, [obstacle], np.arctan2(ahead[1], ahead[0]), 0.3, side=side)
-        passed = _side(astar(fenced, start, goal), obstacle, ahead)
-        assert (passed < 0) == (start_y > 0)  # nearest point right of the way from the left
 
 
 def test_a_start_too_close_to_an_obstacle_gets_out_by_the_near_side():

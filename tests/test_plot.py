@@ -23,12 +23,15 @@ def test_plot_reads_runs(tmp_path, capsys):
             writer.add_scalar("train/return", score, step)
             writer.add_scalar("train/episode_len", 100.0, step)
             writer.add_scalar("train/success_once", float(score > 0 and step >= 10_000), step)
+            writer.add_scalar("train/detected", float(step >= 20_000), step)
         writer.close()
     out = tmp_path / "fig5.png"
     main(Args(runs=[tmp_path / "ppo", tmp_path / "shaped"], out=out))
     curves = json.loads(capsys.readouterr().out.splitlines()[-1])["curves"]
     assert curves["shaped"]["score"] == [1.0, 1.0, 1.0] and curves["ppo"]["steps"][-1] == 30_000
     assert curves["shaped"]["docked"] == [0.0, 1.0, 1.0] and curves["ppo"]["docked"] == [0.0] * 3
+    assert curves["ppo"]["detected"] == [0.0, 0.0, 1.0]
+    assert curves["ppo"]["entropy"] == [] and curves["ppo"]["entropy_steps"] == []
     assert out.stat().st_size > 0
     with pytest.raises(SystemExit, match="no TensorBoard"):
         main(Args(runs=[tmp_path / "missing"], out=out))

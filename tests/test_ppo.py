@@ -25,6 +25,10 @@ def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
     assert state["iteration"] == 3 and state["global_step"] == 48
     with pytest.raises(SystemExit, match="reward"):
         main(ppo_args(tmp_path, total_timesteps=64, resume=True, reward="sparse"))
+    for changed in (dict(learning_rate=0.01), dict(gamma=0.5), dict(seed=99)):
+        with pytest.raises(SystemExit, match=f"made with {next(iter(changed))}="):
+            main(ppo_args(tmp_path, total_timesteps=64, resume=True, **changed))
+    assert torch.load(tmp_path / "tiny" / "ckpt.pt", weights_only=True)["global_step"] == 48
 
 
 def test_ppo_rejects_bad_options(tmp_path, ppo_args):
@@ -49,7 +53,7 @@ def demos(tmp_path_factory):
     from mani_dock.expert import main as expert_main
 
     path = tmp_path_factory.mktemp("demos") / "expert.npz"
-    expert_main(ExpertArgs(episodes=1, seed=1, furniture=0, record=path))
+    expert_main(ExpertArgs(episodes=1, seed=1, furniture=0, detection_memory=True, record=path))
     return path
 
 

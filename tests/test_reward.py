@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from mani_dock.reward import extrinsic_reward
+from mani_dock.task.reward import extrinsic_reward, extrinsic_reward_of_vectors
 
 W, H, MAX_A, MAX_S = 128, 96, 1500.0, 1000
 
@@ -55,3 +55,18 @@ def test_bad_arguments():
         extrinsic_reward(
             torch.zeros(1, 2), torch.zeros(1), torch.ones(1, dtype=torch.bool), (W, H), 0, MAX_S
         )
+
+
+def test_the_reward_of_observed_detection_vectors_is_the_reward_of_their_boxes():
+    w, h, max_area = 128, 96, 1500.0
+    vectors = torch.tensor([[1.0, 0.25, 0.5, 0.5, 0.25, 0.9], [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
+    reward = extrinsic_reward_of_vectors(vectors, (w, h), max_area, 1000)
+    boxes = extrinsic_reward(
+        torch.tensor([[32.0, 48.0], [0.0, 0.0]]),
+        torch.tensor([64.0 * 24.0, 0.0]),
+        torch.tensor([True, False]),
+        (w, h),
+        max_area,
+        1000,
+    )
+    assert torch.allclose(reward, boxes) and reward[1] == -1 / 1000

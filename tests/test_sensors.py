@@ -7,10 +7,8 @@ import torch
 from mani_dock.task.sensors import (
     HeadCameraSpec,
     LidarSpec,
-    beam_pixel_lookup,
     beam_sector_pixels,
     pool_beams,
-    resample_beams,
     strip_ranges,
 )
 
@@ -28,47 +26,27 @@ def test_lidar_camera_split(fov, cams):
     assert math.degrees(spec.camera_fov) <= 120 + 1e-9
 
 
-def test_beam_lookup_covers_every_beam_in_order():
-    spec = LidarSpec(beams=90, fov_deg=180)
-    camera, pixel, weight = beam_pixel_lookup(spec)
-    assert camera.min() == 0 and camera.max() == spec.num_cameras - 1
-    assert (pixel >= 0).all() and (pixel + 1 < spec.pixels_per_camera).all()
-    assert ((weight >= 0) & (weight <= 1)).all()
-    # reconstruct each beam's angle from its pixel coordinate
-    u = pixel + weight + 0.5
-    angle = spec.camera_yaws()[camera] - np.arctan((u - spec.pixels_per_camera / 2) / spec.focal_px)
-    error = np.abs(angle - spec.beam_angles())
-    # beams beyond the outermost pixel centres (the scan's two ends) take the edge pixel
-    inner = (pixel > 0) & (pixel < spec.pixels_per_camera - 2)
-    assert error[inner].max() < 1e-6
-    assert np.degrees(error.max()) < 0.2
-
-
-def test_resample_flat_wall_matches_geometry():
-    """A wall 2 m ahead of every camera: pixel ranges 2/cos(pixel angle), beams 2/cos(local)."""
+def test_pooled_flat_wall_reads_the_nearest_point_of_each_sector():
+    """A wall 2 m ahead of every camera: each beam reads 2 / cos of its sector's smallest
+    angle off the camera's axis."""
     spec = LidarSpec(beams=90, fov_deg=180, max_range=8.0)
     w = spec.pixels_per_camera
-    u = np.arange(w) + 0.5
-    local = np.arctan((u - w / 2) / spec.focal_px)
+    local = np.arctan((np.arange(w) + 0.5 - w / 2) / spec.focal_px)
     pixel_ranges = torch.tensor(2.0 / np.cos(local), dtype=torch.float32).repeat(
         1, spec.num_cameras, 1
     )
-    camera, pixel, weight = (torch.as_tensor(a) for a in beam_pixel_lookup(spec))
-    ranges = resample_beams(
-        pixel_ranges, camera, pixel, weight.float(), spec.min_range, spec.max_range
-    )
-    beam_local = spec.beam_angles() - spec.camera_yaws()[camera.numpy()]
-    expected = np.minimum(2.0 / np.cos(beam_local), spec.max_range)
-    assert np.abs(ranges[0].numpy() - expected).max() < 0.01
+    sectors = beam_sector_pixels(spec)
+    ranges = pool_beams(pixel_ranges, torch.as_tensor(sectors), spec.min_range, spec.max_range)
+    expected = (2.0 / np.cos(np.tile(local, spec.num_cameras)))[sectors].min(1)
+    assert np.abs(ranges[0].numpy() - expected).max() < 1e-5
+    assert (ranges[0].numpy() >= 2.0 - 1e-5).all()
 
 
 def test_no_return_reads_max_range():
     spec = LidarSpec(beams=10, fov_deg=90, max_range=5.0)
-    camera, pixel, weight = (torch.as_tensor(a) for a in beam_pixel_lookup(spec))
     pixel_ranges = strip_ranges(torch.zeros(1, 1, spec.pixels_per_camera, 3, dtype=torch.int16))
-    ranges = resample_beams(
-        pixel_ranges, camera, pixel, weight.float(), spec.min_range, spec.max_range
-    )
+    sectors = torch.as_tensor(beam_sector_pixels(spec))
+    ranges = pool_beams(pixel_ranges, sectors, spec.min_range, spec.max_range)
     assert torch.all(ranges == 5.0)
 
 
@@ -106,8 +84,8 @@ def test_beam_sectors_tile_the_scan(fov, beams):
 
 
 def test_min_pooling_sees_a_leg_between_beam_rays():
-    """A 4 cm post 3 m away, centred between two beam rays: the ray-interpolated scan misses it,
-    the pooled one reads its distance."""
+    """A 4 cm post 3 m away, centred between two beam rays: the pixels nearest the two rays
+    miss it, the pooled beams read its distance."""
     spec = LidarSpec(beams=90, fov_deg=180, max_range=8.0)
     angles = spec.pixel_angles()
     between = (spec.beam_angles()[44] + spec.beam_angles()[45]) / 2
@@ -117,16 +95,8 @@ def test_min_pooling_sees_a_leg_between_beam_rays():
     pooled = pool_beams(
         pixel_ranges, torch.as_tensor(beam_sector_pixels(spec)), spec.min_range, spec.max_range
     )[0]
-    camera, pixel, weight = (torch.as_tensor(a) for a in beam_pixel_lookup(spec))
-    along_ray = resample_beams(
-        pixel_ranges, camera, pixel, weight.float(), spec.min_range, spec.max_range
-    )[0]
-    assert along_ray.min() > 5.9
+    flat = angles.reshape(-1)
+    for beam in (44, 45):  # a scan read along the rays only would see the background there
+        assert not on_post.reshape(-1)[np.abs(flat - spec.beam_angles()[beam]).argmin()]
     assert pooled.min() == pytest.approx(3.0) and (pooled < 5.9).sum() <= 2
-    # away from the post both read the background
-    assert torch.allclose(pooled[:40], along_ray[:40])
-
-
-def test_pooling_rejects_unknown_mode():
-    with pytest.raises(ValueError, match="lidar_pooling"):
-        LidarSpec(pooling="max")
+    assert torch.all(pooled[:40] == 6.0)  # away from the post, the background

@@ -2,8 +2,10 @@
 start region widens to the task's full one as the policy docks.
 
 Docking rewards a 5 cm, 10 degree arrival, which random exploration from 4 m and 60 degrees off
-almost never finds; from 0.5 m straight ahead it does, and what is learned there carries outwards.
-The evaluation always uses the full region.
+never finds: the untrained policy's actions dock from about 1 in 10 starts 0.3-0.5 m straight
+ahead, and from none of 20 starts 0.5-0.7 m out (`scripts/random_docking.py`), so the first level
+starts where it does, and what is learned there carries outwards. The evaluation always uses the
+full region.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ FULL_DISTANCE = tuple(_DEFAULTS["start_distance"].default)
 FULL_BEARING_DEG = float(_DEFAULTS["start_bearing_deg"].default[1])
 FULL_HEADING_DEG = float(_DEFAULTS["start_heading_deg"].default[1])
 # level 0: close, on the station's normal, facing it
-EASY_DISTANCE = (0.5, 1.0)
+EASY_DISTANCE = (0.3, 0.5)
 EASY_BEARING_DEG = 5.0
 EASY_HEADING_DEG = 5.0
 

@@ -59,8 +59,15 @@ class EpisodeParts:
     def resume(self) -> list[dict]:
         """The results of the episodes already recorded (none for a new recording); a clear
         error when the folder was made with other options."""
+        if self.path.exists():
+            self._refuse_finished()
         manifest = self.dir / "options.json"
         if not manifest.is_file():
+            if self.dir.exists() and any(self.dir.iterdir()):
+                raise SystemExit(
+                    f"{self.dir} is not a recording in progress (no options.json): move it away"
+                    " before recording to this path"
+                )
             return []
         made_with = json.loads(manifest.read_text())
         changed = sorted(
@@ -83,6 +90,22 @@ class EpisodeParts:
                     self._saved.append({k: data[k] for k in STEP_KEYS})
                 self.results += json.loads(str(data["results"]))
         return list(self.results)
+
+    def _refuse_finished(self) -> None:
+        """A demonstrations file already at the path is never overwritten: with these options
+        it is done, with others (or none on file) it is another recording."""
+        try:
+            with np.load(self.path) as data:
+                theirs = json.loads(str(data["meta"])).get("recording")
+        except Exception:
+            theirs = None
+        if theirs == self.options:
+            raise SystemExit(f"{self.path} is already recorded with these options")
+        changed = sorted(k for k in self.options if (theirs or {}).get(k) != self.options[k])
+        raise SystemExit(
+            f"{self.path} holds another recording (differs in: {', '.join(changed)}): pick "
+            "another --record path or delete it"
+        )
 
     def add(self, result: dict, steps: dict[str, np.ndarray] | None = None) -> None:
         """One finished episode: its result and the steps to keep (rgb, state, actions), if any."""
@@ -123,13 +146,13 @@ class EpisodeParts:
         if not steps:
             raise SystemExit("no docked episode to record")
         shapes = {k: list(steps[k].shape[1:]) for k in ("rgb", "state")}
-        save_demos(self.path, **steps, meta=dict(meta, obs_shapes=shapes))
+        save_demos(self.path, **steps, meta=dict(meta, obs_shapes=shapes, recording=self.options))
         shutil.rmtree(self.dir, ignore_errors=True)
         return len(steps["actions"])
 
 
 # what every file of one training set must agree on
-SHARED_META = ("control_mode", "detection_memory", "lidar_pooling", "laser_memory", "obs_shapes")
+SHARED_META = ("control_mode", "detection_memory", "laser_memory", "obs_shapes")
 
 
 def load_demos(paths: Path | Sequence[Path], device: torch.device | str = "cpu") -> dict:

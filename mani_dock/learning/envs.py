@@ -35,8 +35,6 @@ class EnvConfig:
     """the robot's controller (the discrete actions need the delta one)"""
     detection_memory: bool = False
     """add the robot's memory of its last detection to the state (MobileDock-v1's option)"""
-    lidar_pooling: str = "min"
-    """how laser beams read the scan: "min" of their sector or "interpolate" along the ray"""
     laser_memory: bool = False
     """add the last seconds of scans, read all round the base (MobileDock-v1's option)"""
     shield: bool = False
@@ -53,9 +51,6 @@ class EnvConfig:
     """record every episode's video here (ManiSkill's RecordEpisode)"""
 
 
-# what policies and demonstrations saved before MobileDock-v1 had `lidar_pooling` saw
-LEGACY_LIDAR_POOLING = "interpolate"
-
 # MobileDock-v1's agent observations (head tilt, its velocity, base v and omega) flatten to
 # these first columns of the state; the laser ranges come next (tests/test_agent.py checks it)
 PROPRIOCEPTION_COLUMNS = 4
@@ -64,6 +59,13 @@ PROPRIOCEPTION_COLUMNS = 4
 def laser_columns(beams: int = LidarSpec.beams) -> tuple[int, int]:
     """[start, stop) of the laser ranges in the flattened state of the learning envs."""
     return PROPRIOCEPTION_COLUMNS, PROPRIOCEPTION_COLUMNS + beams
+
+
+def detection_columns(beams: int = LidarSpec.beams) -> tuple[int, int]:
+    """[start, stop) of the detection vector ``[found, cx/W, cy/H, w/W, h/H, score]`` in the
+    flattened state of the learning envs: it follows the laser ranges."""
+    start = laser_columns(beams)[1]
+    return start, start + 6
 
 
 def laser_memory_columns(state_dim: int, sectors: int = LASER_MEMORY_SECTORS) -> tuple[int, int]:
@@ -102,7 +104,6 @@ def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
         detector=config.detector,
         control_mode=config.control_mode,
         detection_memory=config.detection_memory,
-        lidar_pooling=config.lidar_pooling,
         laser_memory=config.laser_memory,
         **make_kwargs,
         **config.env_kwargs,
@@ -228,6 +229,12 @@ class DockVectorEnv:
                     {k: float(v[i]) for k, v in final["episode"].items() if not k.startswith("_")}
                 )
         return done
+
+    def task_attr(self, name: str):
+        """An attribute of the (first) MobileDock-v1 task, e.g. its reward's Max_a."""
+        if self.gpu:
+            return getattr(self.env.unwrapped, name)
+        return self.env.get_attr(name)[0]
 
     def set_start_ranges(self, **ranges) -> None:
         """MobileDock-v1.set_start_ranges in every env; it applies from their next reset."""

@@ -136,18 +136,22 @@ def save_figure(fig, path: Path) -> None:
 
 
 def read_episodes(path: Path) -> list[dict]:
-    """The complete rows of an episodes CSV (a row cut short by a kill is dropped)."""
+    """The complete rows of an episodes CSV, one per task (a row cut short by a kill is
+    dropped; a task on file twice counts once, its first row)."""
     if not path.exists():
         return []
-    rows = []
+    rows, seen = [], set()
     with path.open(newline="") as f:
         for raw in csv.DictReader(f):
             if None in raw.values() or set(raw) != set(EPISODE_FIELDS):
                 continue
             try:
-                rows.append(_parse(raw))
+                row = _parse(raw)
             except ValueError:
                 continue
+            if row["episode"] not in seen:
+                seen.add(row["episode"])
+                rows.append(row)
     return rows
 
 

@@ -15,7 +15,6 @@ import torch
 
 from mani_dock.learning.agent import DockingAgent
 from mani_dock.learning.envs import (
-    LEGACY_LIDAR_POOLING,
     laser_columns,
     laser_memory_columns,
     resolve_control_mode,
@@ -76,7 +75,6 @@ class PPOPolicy:
             self.args.get("control_mode", "pd_base_vel_tilt_delta"), self.discrete
         )
         self.detection_memory = self.args.get("detection_memory") == "True"
-        self.lidar_pooling = self.args.get("lidar_pooling", LEGACY_LIDAR_POOLING)
         self.laser_memory = self.args.get("laser_memory") == "True"
         self.device = torch.device(device)
         self.agent: DockingAgent | None = None

@@ -16,7 +16,7 @@ import sapien
 import torch
 from mani_skill.utils.structs import Actor, Pose
 
-from mani_dock.perception.detection import mask_boxes
+from mani_dock.task.detection import mask_boxes
 from mani_dock.task.dock_env import MobileDockEnv
 from mani_dock.task.geometry import yaw_to_quat
 from mani_dock.task.projection import project_points

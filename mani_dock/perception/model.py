@@ -16,7 +16,8 @@ from torchvision.models.detection import (
 )
 from torchvision.models.detection.anchor_utils import AnchorGenerator, DefaultBoxGenerator
 
-from mani_dock.perception.detection import CameraFrame, Detections
+from mani_dock.paths import SHIPPED_DETECTOR
+from mani_dock.task.detection import CameraFrame, Detections
 
 CHECKPOINT_FORMAT = "mani_dock.detector/1"
 SSD_INPUT_HW = (320, 320)  # what ssdlite320_mobilenet_v3_large resizes every image to
@@ -142,6 +143,17 @@ def load_checkpoint(path: Path, map_location="cpu") -> tuple[torch.nn.Module, di
 
 
 RUNTIMES = ("auto", "torch", "onnxruntime")
+
+
+def model_detector(checkpoint: Path | str = SHIPPED_DETECTOR, **kwargs) -> ModelDetector:
+    """The ``detector="model"`` backend: a checkpoint, by default the shipped models/detector.pt."""
+    checkpoint = Path(checkpoint)
+    if not checkpoint.is_file():
+        raise ValueError(
+            f"detector='model': no checkpoint at {checkpoint}; pass "
+            "detector_kwargs=dict(checkpoint=PATH) (a checkout ships models/detector.pt)"
+        )
+    return ModelDetector(checkpoint, **kwargs)
 
 
 class ModelDetector:

@@ -15,18 +15,18 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs import Actor, Pose
 from mani_skill.utils.structs.types import GPUMemoryConfig, SimConfig
 
-from mani_dock.perception.detection import (
+from mani_dock.task import geometry
+from mani_dock.task.detection import (
     CameraFrame,
     Detections,
     PatternDetector,
     make_detector,
 )
-from mani_dock.reward import extrinsic_reward
-from mani_dock.task import geometry
 from mani_dock.task.laser_memory import LaserMemory
 from mani_dock.task.memory import DetectionMemory
 from mani_dock.task.odometry import WheelOdometry, check_noise, compose
 from mani_dock.task.projection import docked_view
+from mani_dock.task.reward import extrinsic_reward
 from mani_dock.task.robot import Giraff
 from mani_dock.task.scene import (
     FURNITURE_KINDS,
@@ -46,10 +46,8 @@ from mani_dock.task.sensors import (
     LIDAR_UID_PREFIX,
     HeadCameraSpec,
     LidarSpec,
-    beam_pixel_lookup,
     beam_sector_pixels,
     pool_beams,
-    resample_beams,
     strip_ranges,
 )
 
@@ -116,7 +114,7 @@ class MobileDockEnv(BaseEnv):
     - ``sparse``: +1 on docking.
     - ``dense`` and ``normalized_dense`` (the same: the paper's reward is normalized already):
       the paper's extrinsic reward from the pattern detection every step
-      (`mani_dock.reward.extrinsic_reward`, with Max_s = 1000 steps and Max_a the pattern's
+      (`mani_dock.task.reward.extrinsic_reward`, with Max_s = 1000 steps and Max_a the pattern's
       area in the docked view) plus +1 on docking, and -`collision_penalty` (0.1) for the crash
       that ends an episode. The paper does not say what a crash costs; without a cost, ending
       the episode on a wall beats -1/Max_s per step of searching, and PPO learns to crash; at 1,
@@ -136,11 +134,9 @@ class MobileDockEnv(BaseEnv):
     ``odometry_noise=(per_m, per_rad)`` makes it drift as a real base's does. State obs modes
     still give the true pose.
 
-    **Laser:** ``obs["extra"]["lidar"]`` holds `lidar_beams` ranges over `lidar_fov_deg`. With
-    ``lidar_pooling="min"`` (default) each beam reads the nearest return within half a beam
-    spacing of its ray, as a scan downsampled for a policy should: a 4 cm chair leg falls
-    between 2-degree beam rays beyond ~1.2 m. ``"interpolate"`` reads along the ray only: what
-    the older shipped policies saw (their checkpoints say so, and evaluation follows them).
+    **Laser:** ``obs["extra"]["lidar"]`` holds `lidar_beams` ranges over `lidar_fov_deg`. Each
+    beam reads the nearest return within half a beam spacing of its ray, as a scan downsampled
+    for a policy should: a 4 cm chair leg falls between 2-degree beam rays beyond ~1.2 m.
     With ``laser_memory=True``, ``obs["extra"]["laser_memory"]`` adds the nearest return of the
     last 3 s of scans in each of 24 sectors all round the base (metres, 2 at most; sector 0
     straight behind, counter-clockwise; `mani_dock.task.laser_memory`): what is beside the base,
@@ -178,7 +174,6 @@ class MobileDockEnv(BaseEnv):
         lidar_beams: int = 90,
         lidar_fov_deg: float = 180.0,
         lidar_max_range: float = 8.0,
-        lidar_pooling: str = "min",
         room_depth: tuple[float, float] = (5.0, 8.0),
         room_width: tuple[float, float] = (5.0, 8.0),
         pattern: PatternSpec | dict | None = None,
@@ -224,7 +219,7 @@ class MobileDockEnv(BaseEnv):
             raise ValueError(f"collision_penalty must be >= 0, got {collision_penalty}")
         self.collision_penalty = float(collision_penalty)
         self.head_camera = HeadCameraSpec(camera_width, camera_height, camera_fov_deg)
-        self.lidar = LidarSpec(lidar_beams, lidar_fov_deg, lidar_max_range, pooling=lidar_pooling)
+        self.lidar = LidarSpec(lidar_beams, lidar_fov_deg, lidar_max_range)
         self.room = RoomSpec(
             _check_range("room_depth", room_depth, lower=0.1),
             _check_range("room_width", room_width, lower=0.1),
@@ -262,10 +257,8 @@ class MobileDockEnv(BaseEnv):
             # one CPU env: a new room every episode (cheap with primitives); GPU: keep the batch
             reconfiguration_freq = 1 if num_envs == 1 else 0
         # numpy; torch copies made once per device in _read_lidar
-        camera, pixel, weight = beam_pixel_lookup(self.lidar)
-        self._beam_lookup = (camera, pixel, weight.astype(np.float32))  # ranges stay float32
-        self._beam_sectors = (beam_sector_pixels(self.lidar),)
-        self._beam_lookup_torch: dict[str, tuple[torch.Tensor, ...]] = {}  # by pooling, device
+        self._beam_sectors = beam_sector_pixels(self.lidar)
+        self._beam_sectors_torch: dict[str, torch.Tensor] = {}  # by device
         self._pending_lidar: torch.Tensor | None = None
         super().__init__(
             *args,
@@ -602,17 +595,12 @@ class MobileDockEnv(BaseEnv):
         ]
         # each strip: (N, 1, W, 3) int16 millimetres in the camera's OpenGL frame
         pixel_ranges = torch.stack([strip_ranges(s[:, 0]) for s in strips], 1)
-        key = f"{self.lidar.pooling}:{pixel_ranges.device}"
-        if key not in self._beam_lookup_torch:
-            tables = self._beam_sectors if self.lidar.pooling == "min" else self._beam_lookup
-            self._beam_lookup_torch[key] = tuple(
-                torch.as_tensor(t, device=pixel_ranges.device) for t in tables
-            )
-        tables = self._beam_lookup_torch[key]
-        pool = pool_beams if self.lidar.pooling == "min" else resample_beams
-        return pool(pixel_ranges, *tables, self.lidar.min_range, self.lidar.max_range).to(
-            self.device
-        )
+        key = str(pixel_ranges.device)
+        if key not in self._beam_sectors_torch:
+            self._beam_sectors_torch[key] = torch.as_tensor(self._beam_sectors, device=key)
+        sectors = self._beam_sectors_torch[key]
+        ranges = pool_beams(pixel_ranges, sectors, self.lidar.min_range, self.lidar.max_range)
+        return ranges.to(self.device)
 
     def _sense(self, head_textures: dict[str, bool] | None, apply_texture_transforms: bool = True):
         """Render once and read what this step needs: the head camera's requested textures (or

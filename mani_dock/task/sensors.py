@@ -2,8 +2,8 @@
 
 ManiSkill has no laser sensor and the GPU physics has no ray casts, so the scanner is a fan of
 one-pixel-high depth cameras (each under 180 degrees, as a pinhole camera must be) whose
-per-pixel distances are pooled into evenly spaced beams: the nearest return in each beam's
-sector, or the range interpolated along its ray. It renders on both backends.
+per-pixel distances are pooled into evenly spaced beams: each reads the nearest return in its
+sector, so a thin chair leg between two beam rays still shows. It renders on both backends.
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ from mani_skill.utils.structs import Link, Pose
 HEAD_CAMERA_UID = "head_camera"
 LIDAR_UID_PREFIX = "lidar_"
 MAX_DEGREES_PER_LIDAR_CAMERA = 120.0  # pinhole distortion grows fast beyond this
-LIDAR_POOLING = ("min", "interpolate")
 
 
 @dataclass(frozen=True)
@@ -70,13 +69,8 @@ class LidarSpec:
     fov_deg: float = 180.0
     max_range: float = 8.0
     min_range: float = 0.05
-    # "min": each beam reads the nearest return in its angular sector, so a thin chair leg
-    # between two beam rays still shows; "interpolate": the range along the beam's ray
-    pooling: str = "min"
 
     def __post_init__(self):
-        if self.pooling not in LIDAR_POOLING:
-            raise ValueError(f"lidar_pooling must be one of {LIDAR_POOLING}, got {self.pooling!r}")
         if self.beams < 2:
             raise ValueError(f"lidar_beams must be >= 2, got {self.beams}")
         if not 0.0 < self.fov_deg <= 360.0:
@@ -97,7 +91,7 @@ class LidarSpec:
 
     @property
     def pixels_per_camera(self) -> int:
-        # several pixels per beam so interpolation stays on the surface the beam hits
+        # several pixels per beam, so each beam's sector holds a few rays
         return max(64, 4 * math.ceil(self.beams / self.num_cameras))
 
     @property
@@ -147,25 +141,6 @@ class LidarSpec:
         ]
 
 
-def beam_pixel_lookup(spec: LidarSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For each beam: which camera, the pixel left of its ray and the interpolation weight.
-
-    Pixel u of a camera with yaw psi looks at angle psi - atan((u + 0.5 - W/2) / f): image x
-    points right, beam angles grow to the left.
-    """
-    angles = spec.beam_angles()
-    half = math.radians(spec.fov_deg) / 2
-    width = spec.pixels_per_camera
-    camera = np.floor((angles + half) / spec.camera_fov).astype(np.int64)
-    camera = np.clip(camera, 0, spec.num_cameras - 1)
-    local = angles - spec.camera_yaws()[camera]
-    u = width / 2 - spec.focal_px * np.tan(local) - 0.5  # continuous pixel-centre coordinate
-    u = np.clip(u, 0.0, width - 1.0)
-    pixel = np.minimum(np.floor(u).astype(np.int64), width - 2)
-    weight = u - pixel
-    return camera, pixel, weight
-
-
 def _no_return_as_max(pixel_ranges: torch.Tensor, min_range: float, max_range: float):
     """Pixels that hit nothing (0) or lie outside the laser's range read `max_range`."""
     valid = (pixel_ranges >= min_range) & (pixel_ranges <= max_range)
@@ -206,27 +181,3 @@ def strip_ranges(position_mm: torch.Tensor) -> torch.Tensor:
     """(..., W, 3) camera-frame hit points in millimetres -> (..., W) distances in metres.
     A pixel that hit nothing reads 0."""
     return torch.linalg.norm(position_mm.float(), dim=-1) / 1000.0
-
-
-def resample_beams(
-    pixel_ranges: torch.Tensor,
-    camera: torch.Tensor,
-    pixel: torch.Tensor,
-    weight: torch.Tensor,
-    min_range: float,
-    max_range: float,
-    edge_jump: float = 0.1,
-) -> torch.Tensor:
-    """(N, cameras, W) per-pixel distances -> (N, beams) laser ranges.
-
-    Interpolates between the two pixels around each beam, except across a depth edge (the two
-    differ by more than `edge_jump` m), where it takes the nearer pixel. No return or beyond
-    range reads `max_range`.
-    """
-    pixel_ranges = _no_return_as_max(pixel_ranges, min_range, max_range)
-    left = pixel_ranges[:, camera, pixel]
-    right = pixel_ranges[:, camera, pixel + 1]
-    lerp = left + (right - left) * weight
-    nearest = torch.where(weight < 0.5, left, right)
-    ranges = torch.where((right - left).abs() <= edge_jump, lerp, nearest)
-    return ranges.clamp(min_range, max_range)

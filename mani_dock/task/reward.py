@@ -44,3 +44,14 @@ def extrinsic_reward(
     er_z = 3 * area.clamp(0, max_area) / max_area
     shaped = (er_x + er_y + er_z) / (9 * max_steps)
     return torch.where(detected, shaped, torch.full_like(shaped, -1.0 / max_steps))
+
+
+def extrinsic_reward_of_vectors(
+    detection: torch.Tensor, image_size: tuple[int, int], max_area: float, max_steps: int
+) -> torch.Tensor:
+    """`extrinsic_reward` of detections as the observations hold them: (N, 6) rows
+    ``[found, cx/W, cy/H, w/W, h/H, score]``."""
+    w, h = image_size
+    center = detection[:, 1:3] * detection.new_tensor([w, h])
+    area = detection[:, 3] * detection[:, 4] * (w * h)
+    return extrinsic_reward(center, area, detection[:, 0] > 0.5, image_size, max_area, max_steps)
