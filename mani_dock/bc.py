@@ -29,7 +29,8 @@ from torch.utils.tensorboard import SummaryWriter
 
 from mani_dock.learning.agent import DockingAgent
 from mani_dock.learning.demos import load_demos
-from mani_dock.learning.envs import EnvConfig, _dock_env
+from mani_dock.learning.envs import EnvConfig, make_dock_env
+from mani_dock.learning.obs_spec import ObsSpec
 from mani_dock.learning.policies import network_options, policy_payload
 from mani_dock.runs import (
     arg_strings,
@@ -119,11 +120,10 @@ def main(args: Args) -> dict:
         train_rows, val_rows = split(len(demos["actions"]), args.val_fraction)
     except ValueError as exc:
         raise SystemExit(str(exc)) from None
-    control_mode = demos["meta"]["control_mode"]
-    memory = bool(demos["meta"].get("detection_memory", False))
-    laser_memory = bool(demos["meta"]["laser_memory"])  # load_demos fills it for older files
+    spec = ObsSpec.from_dict(demos["meta"]["obs_spec"])
+    control_mode, memory, laser_memory = spec.control_mode, spec.detection_memory, spec.laser_memory
     # the env tells the action box and checks the demos' observations are what it gives
-    env = _dock_env(
+    env = make_dock_env(
         EnvConfig(
             num_envs=1,
             detector="oracle",
@@ -135,14 +135,13 @@ def main(args: Args) -> dict:
     obs_space = env.unwrapped.single_observation_space  # FlattenRGBD updates the base env's
     action_space = env.unwrapped.single_action_space
     env.close()
-    shapes = dict(rgb=list(obs_space["rgb"].shape), state=list(obs_space["state"].shape))
-    if demos["meta"]["obs_shapes"] != shapes:
+    env_spec = ObsSpec.of_space(obs_space, **spec.options())
+    if env_spec != spec:
         raise SystemExit(
-            f"--demos observations {demos['meta']['obs_shapes']} != the env's {shapes}"
+            f"--demos observations differ from the env's: {spec.differences(env_spec)}"
         )
-    network = network_options(args.near_range_m, laser_memory, shapes["state"][0])
-    image_hw = tuple(shapes["rgb"][:2])
-    agent = DockingAgent(image_hw, shapes["state"][0], action_space, **network).to(device)
+    network = network_options(args.near_range_m, laser_memory, spec.state[0])
+    agent = DockingAgent(spec.rgb[:2], spec.state[0], action_space, **network).to(device)
     agent.state_norm.update(demos["state"][train_rows])
     optimizer = torch.optim.AdamW(
         agent.parameters(), lr=args.learning_rate, weight_decay=args.weight_decay
@@ -164,13 +163,7 @@ def main(args: Args) -> dict:
     else:
         start_run_folder(run, args)
     writer = SummaryWriter(str(run), purge_step=start_epoch)
-    saved_args = {
-        **arg_strings(args),
-        "control_mode": control_mode,
-        "discrete": "False",
-        "detection_memory": str(memory),
-        "laser_memory": str(laser_memory),
-    }
+    saved_args = arg_strings(args)
     # the std is fitted on the held-out steps (the training ones when none are held out)
     fit_rows = val_rows if val_rows.stop > val_rows.start else train_rows
     n_train = train_rows.stop
@@ -213,7 +206,7 @@ def main(args: Args) -> dict:
             ),
             flush=True,
         )
-        save_atomic(run / "policy.pt", policy_payload(agent, saved_args, shapes))
+        save_atomic(run / "policy.pt", policy_payload(agent, saved_args, spec))
         save_atomic(
             ckpt_path,
             dict(
@@ -222,7 +215,7 @@ def main(args: Args) -> dict:
                 epoch=epoch + 1,
                 torch_rng=torch.get_rng_state(),
                 args=saved_args,
-                obs_shapes=shapes,
+                obs_spec=spec.to_dict(),
             ),
         )
     writer.close()

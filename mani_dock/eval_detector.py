@@ -21,11 +21,12 @@ import numpy as np
 import torch
 import tyro
 
-from mani_dock.perception.coco import load_coco, write_json_atomic
+from mani_dock.perception.coco import load_coco
 from mani_dock.perception.data import PatternDataset
 from mani_dock.perception.metrics import area_bands, coco_map, map50_by_area, predict
 from mani_dock.perception.model import load_checkpoint
 from mani_dock.perception.onnx_export import export_onnx, onnx_max_abs_diff, onnx_ms_per_image
+from mani_dock.runs import write_json_atomic
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """The paper's evaluation (section 3.3): N docking tasks of 100 s each, recording where the robot
 started relative to the station, how long it took and whether it docked.
 
-    python -m mani_dock.evaluate --checkpoint models/ppo_shaped.pt --episodes 3000 --obstacles 2
+    python -m mani_dock.evaluate --checkpoint models/ppo_paper.pt --episodes 3000 --obstacles 2
     python -m mani_dock.evaluate --policy align-and-drive --detector classical --episodes 200
     python -m mani_dock.evaluate --policy expert --episodes 200
     python -m mani_dock.evaluate --checkpoint models/bc_sd.pt --episodes 3000 --workers 2
@@ -30,7 +30,7 @@ import numpy as np
 import torch
 import tyro
 
-from mani_dock.learning.envs import EnvConfig, _dock_env
+from mani_dock.learning.envs import EnvConfig, make_dock_env
 from mani_dock.learning.evaluation import (
     append_episode,
     plot_heatmap,
@@ -41,11 +41,9 @@ from mani_dock.learning.evaluation import (
 )
 from mani_dock.learning.policies import make_policy
 from mani_dock.paths import SHIPPED_DETECTOR
-from mani_dock.perception.coco import write_json_atomic
-from mani_dock.runs import file_digest, folder_lock
+from mani_dock.runs import file_digest, folder_lock, write_json_atomic
 from mani_dock.task.dock_env import CONTROL_FREQ, TASK_REVISION
 from mani_dock.task.odometry import check_noise
-from mani_dock.task.shield import LaserShield
 
 
 @dataclass
@@ -54,7 +52,7 @@ class Args:
     """ppo: a trained policy (--checkpoint); expert: the privileged planner; align-and-drive:
     the classical detector-driven controller"""
     checkpoint: Path | None = None
-    """policy file: models/ppo_shaped.pt, runs/NAME/policy.pt or runs/NAME/ckpt.pt"""
+    """policy file: models/ppo_paper.pt, runs/NAME/policy.pt or runs/NAME/ckpt.pt"""
     episodes: int = 100
     """docking tasks (the paper ran 3000 per scenario)"""
     obstacles: int = 0
@@ -70,9 +68,6 @@ class Args:
     that would hit what the laser has seen becomes the nearest one that does not"""
     shield_margin: float = 0.01
     """m the shield keeps between the base and what the laser has seen"""
-    shield_escape: bool = True
-    """where every way ahead is blocked, the shield turns to one side until one opens (off: it
-    turns in place as the policy asks, as before the option)"""
     odometry_noise: tuple[float, float] = (0.0, 0.0)
     """drift of the wheel odometry that places the laser memory's and the shield's scans:
     standard deviations of the distance (m per m) and turn (rad per rad) scale errors"""
@@ -116,21 +111,21 @@ def _check(args: Args) -> Path:
     return args.out or Path("results/eval") / f"{name}{shield}_obstacles{args.obstacles}"
 
 
-def shield_entry(margin_m: float, escape: bool) -> str:
-    """The shield's options as `config.json` keeps them, e.g. "margin 0.01 m, escape": one
-    string, so folders written before the options existed still resume."""
-    return f"margin {margin_m} m" + (", escape" if escape else "")
+def shield_entry(margin_m: float) -> str:
+    """The shield as `config.json` keeps it, e.g. "margin 0.01 m, escape" (the shield with its
+    escape, the only one there is)."""
+    return f"margin {margin_m} m, escape"
 
 
-def parse_shield_entry(entry: str | None) -> tuple[bool, float, bool]:
-    """(on, margin m, escape) from a `shield_entry` string; None (no entry): no shield."""
+def parse_shield_entry(entry: str | None) -> tuple[bool, float]:
+    """(on, margin m) from a `shield_entry` string; None (no entry): no shield."""
     if entry is None:
-        return False, Args.shield_margin, Args.shield_escape
-    match = re.fullmatch(r"margin ([0-9.]+) m(, escape)?", entry)
+        return False, Args.shield_margin
+    match = re.fullmatch(r"margin ([0-9.]+) m, escape", entry)
     if match is None:
-        example = shield_entry(0.01, True)
+        example = shield_entry(0.01)
         raise ValueError(f"unreadable shield entry {entry!r}: expected e.g. {example!r}")
-    return True, float(match[1]), match[2] is not None
+    return True, float(match[1])
 
 
 def _config(args: Args) -> dict:
@@ -146,7 +141,7 @@ def _config(args: Args) -> dict:
     if args.policy == "expert":
         config["detector"] = "none"
     if args.shield:  # only then: folders from before the option stay resumable
-        config["shield"] = shield_entry(args.shield_margin, args.shield_escape)
+        config["shield"] = shield_entry(args.shield_margin)
     if args.checkpoint is not None:
         config["checkpoint_sha256"] = file_digest(args.checkpoint)
     if args.detector == "model":
@@ -160,7 +155,7 @@ def args_from_config(config: dict, **overrides) -> Args:
     revision = config.get("task_revision", "1")
     if revision != str(TASK_REVISION):
         raise ValueError(f"an evaluation of task revision {revision}, not {TASK_REVISION}")
-    shield, margin, escape = parse_shield_entry(config.get("shield"))
+    shield, margin = parse_shield_entry(config.get("shield"))
     noise = config.get("odometry_noise")
     options = dict(
         policy=config["policy"],
@@ -173,7 +168,6 @@ def args_from_config(config: dict, **overrides) -> Args:
         time_limit_s=float(config["time_limit_s"]),
         shield=shield,
         shield_margin=margin,
-        shield_escape=escape,
         odometry_noise=tuple(json.loads(noise.replace("(", "[").replace(")", "]")))
         if noise
         else Args.odometry_noise,
@@ -201,24 +195,9 @@ def make_env(args: Args, policy, out: Path, detector: str) -> gym.Env:
         video_dir=str(out / "videos") if args.videos else None,
         shield=args.shield,
         shield_margin=args.shield_margin,
-        shield_escape=args.shield_escape,
+        obs_mode="rgb" if policy.flat else policy.obs_mode,
     )
-    if policy.flat:
-        return _dock_env(config, **kwargs)
-    if args.videos:
-        raise SystemExit("--videos is supported for --policy ppo")
-    env = gym.make(
-        "MobileDock-v1",
-        obs_mode=policy.obs_mode,
-        obstacles=args.obstacles,
-        detector=detector,
-        reward_mode=reward_mode,
-        control_mode=policy.control_mode,
-        **kwargs,
-    )
-    if not args.shield:
-        return env
-    return LaserShield(env, margin=args.shield_margin, escape=args.shield_escape)
+    return make_dock_env(config, flat=policy.flat, **kwargs)
 
 
 def run_task(env: gym.Env, policy, episode: int, seed: int) -> dict:

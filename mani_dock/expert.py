@@ -1,25 +1,23 @@
 """A privileged scripted expert for MobileDock-v1: plans around the furniture and obstacles it
-knows the true poses of, drives to a staging pose in front of the station, aligns, drives in.
+knows the true poses of and drives in to dock. The demonstrations of PPO + BC and of the clones
+come from it.
 
-    python -m mani_dock.expert --episodes 20 --obstacles 2 --seed 0
-    python -m mani_dock.expert --episodes 20 --record data/demos/expert.npz   # for PPO + BC
-    python -m mani_dock.expert --episodes 200 --action-noise 0.3 --record data/demos/dart.npz
-    python -m mani_dock.expert --episodes 300 --action-noise 0.3 --blind-search \
-        --detection-memory --record data/demos/dart_memory.npz
+    python -m mani_dock.expert --episodes 20 --obstacles 2 --seed 0       # how well it docks
+    python -m mani_dock.expert --episodes 300 --action-noise 0.3 --detection-memory \
+        --record data/demos/expert.npz                                   # demonstrations (DART)
 
-It proves the task is solvable and its success detection real, and records demonstrations
-(`--record`: the observations PPO sees and the expert's actions, docked episodes only).
-With `--action-noise` the robot executes a perturbed action while the clean one is recorded
-(DART, Laskey et al. 2017): the demonstrations then also show how to recover from the small
-errors a cloned policy makes, instead of only the expert's own narrow path. With
-`--blind-search` it finds an out-of-view station as a mapless policy must (always turning left),
-and `--detection-memory` records the memory that lets a policy tell searching from driving on.
-With `--smooth-dock` the final approach starts anywhere in a funnel in front of the station and
-steers onto its centre line while driving in: an action that varies smoothly with the pose.
-With `--detector model` the recorded state holds the fine-tuned detector's detections instead of
-the oracle's, so a clone learns to act on what it will see with the detector in the loop.
-A killed recording, rerun with the same options, goes on from its last saved episodes.
-Prints a line per episode and, last, a JSON summary.
+By default it acts as a mapless policy can copy: it finds an out-of-view station by turning
+left on the spot (`--no-blind-search`: the shorter way its map shows), passes every obstacle on
+its left (`--no-detour-left`: on the shorter side), keeps 15 cm between the base and anything
+(`--clearance`), and steers in from anywhere in a funnel in front of the station
+(`--no-smooth-dock`: stops at a staging pose, aligns, drives in); `evaluate --policy expert`
+measures this one. `--record` writes the observations PPO sees and the expert's actions (docked
+episodes only); with `--action-noise` the robot executes a perturbed action while the clean one
+is recorded (DART, Laskey et al. 2017), so the demonstrations also show how to recover from a
+clone's small errors. `--detection-memory` / `--laser-memory` record the memories a policy with
+those options reads; `--detector model` records the fine-tuned detector's detections instead of
+the oracle's. A killed recording, rerun with the same options, goes on from its last saved
+episodes. Prints a line per episode and, last, a JSON summary.
 """
 
 from __future__ import annotations
@@ -39,29 +37,25 @@ import tyro
 
 import mani_dock  # noqa: F401  (registers MobileDock-v1)
 from mani_dock.learning.demos import EpisodeParts
-from mani_dock.learning.envs import EnvConfig, _dock_env
+from mani_dock.learning.envs import EnvConfig, make_dock_env
 from mani_dock.paths import SHIPPED_DETECTOR
 from mani_dock.planning import OccupancyGrid, astar, fence_beside
 from mani_dock.runs import file_digest
 from mani_dock.task.dock_env import MobileDockEnv
+from mani_dock.task.geometry import wrap_angle
 from mani_dock.task.robot import Giraff
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 class DockingExpert:
     """Acts on a single-env MobileDock-v1 (`env.unwrapped`), one action at a time."""
 
     staging_distance = 0.8  # m in front of the docked pose
-    clearance = 0.08  # m kept between the base and anything, on top of its radius
+    clearance = 0.15  # m kept between the base and anything, on top of its radius
     cruise_speed = 0.4
     approach_speed = 0.2
     lookahead = 0.35
     search_yaw_rate = 1.2  # rad/s, turning left on the spot while the pattern is out of view
     in_view = math.radians(25.0)  # pattern bearing that ends the search (the camera sees +-30)
-    smooth_dock = False  # the final approach from anywhere in a funnel in front of the docked pose
     funnel_depth = 1.2  # m in front of the docked pose
     funnel_width = (0.1, 0.35)  # half-width at the docked pose (m), and its growth per m ahead
     funnel_heading = 1.0  # rad, at most, between the robot's and the docking heading
@@ -70,10 +64,10 @@ class DockingExpert:
     def __init__(
         self,
         env: MobileDockEnv,
-        blind_search: bool = False,
-        detour_left: bool = False,
+        blind_search: bool = True,
+        detour_left: bool = True,
         clearance: float | None = None,
-        smooth_dock: bool = False,
+        smooth_dock: bool = True,
     ):
         if env.num_envs != 1:
             raise ValueError("the expert drives one env at a time (num_envs=1)")
@@ -143,7 +137,7 @@ class DockingExpert:
         half_width = grow * (self.funnel_width[0] + self.funnel_width[1] * ahead)
         if not (ahead < grow * self.funnel_depth and abs(y) < half_width):
             return False
-        if abs(_wrap(self.env.docking_heading - yaw)) > grow * self.funnel_heading:
+        if abs(wrap_angle(self.env.docking_heading - yaw)) > grow * self.funnel_heading:
             return False
         # the last 0.35 m lie within the station's inflated margin in the grid (and the env keeps
         # the lane in front of the station free): the line is checked up to there
@@ -152,7 +146,7 @@ class DockingExpert:
 
     def _pattern_in_view(self) -> bool:
         x, y, yaw = (float(v) for v in self.env.agent.base_pose_2d[0])
-        bearing = _wrap(math.atan2(-y, self.env.station_spec.pattern_x - x) - yaw)
+        bearing = wrap_angle(math.atan2(-y, self.env.station_spec.pattern_x - x) - yaw)
         return abs(bearing) < self.in_view
 
     def _tilt_action(self, x: float, y: float, yaw: float, tilt: float) -> float:
@@ -196,7 +190,7 @@ class DockingExpert:
             if len(self.path) == 1 and dist < 0.05:
                 self.phase = "align"
                 return self._act()
-            err = _wrap(math.atan2(target[1] - y, target[0] - x) - yaw)
+            err = wrap_angle(math.atan2(target[1] - y, target[0] - x) - yaw)
             v = self.cruise_speed * max(0.0, math.cos(err)) ** 4 if abs(err) < 0.8 else 0.0
             if len(self.path) == 1:
                 v = min(v, 1.5 * dist)
@@ -205,7 +199,7 @@ class DockingExpert:
                 np.float32,
             )
         if self.phase == "align":
-            err = _wrap(self.env.docking_heading - yaw)
+            err = wrap_angle(self.env.docking_heading - yaw)
             # at the staging point the way in is free (the grid's margins may cover it)
             if abs(err) < 0.03 or (self.smooth_dock and self.in_funnel(x, y, yaw, free_line=False)):
                 self.phase = "approach"
@@ -222,7 +216,7 @@ class DockingExpert:
             return self._act()
         distance_left = float(self.env.docked_base_xy[0]) - x
         heading_wanted = math.atan(-2.5 * y)
-        err = _wrap(heading_wanted - yaw)
+        err = wrap_angle(heading_wanted - yaw)
         omega = np.clip(3.0 * err, -Giraff.max_yaw_rate, Giraff.max_yaw_rate)
         v = self.approach_speed if distance_left > 0.15 else 0.1
         if self.smooth_dock:  # turn more, drive less, while far off the heading wanted
@@ -245,18 +239,16 @@ class Args:
     record: Path | None = None
     """write demonstrations here (.npz) in PPO's observation format (rgb + state, the detections
     of --detector); --obs-mode is then PPO's"""
-    control_mode: Literal["pd_base_vel_tilt_delta", "pd_base_vel_tilt_pos"] = (
-        "pd_base_vel_tilt_delta"
-    )
-    """the robot's controller, and so the actions recorded: PPO's continuous default is the
-    tilt-target one (pd_base_vel_tilt_pos)"""
+    control_mode: Literal["pd_base_vel_tilt_delta", "pd_base_vel_tilt_pos"] = "pd_base_vel_tilt_pos"
+    """the robot's controller, and so the actions recorded: PPO's continuous one (a tilt target)
+    by default; the paper's discrete actions need tilt steps (pd_base_vel_tilt_delta)"""
     action_noise: float = 0.0
     """execute the expert's action plus Gaussian noise of this many half action ranges and
     record the clean one (DART); 0: none"""
-    blind_search: bool = False
+    blind_search: bool = True
     """when the pattern is out of view at the start, turn left on the spot until it is in view
     (what a policy without a map can copy) instead of taking the shorter way the map shows"""
-    detour_left: bool = False
+    detour_left: bool = True
     """pass every obstacle on its left (it stays on the robot's right) instead of on the shorter
     side, which only the map tells when an obstacle sits near the straight line"""
     detection_memory: bool = False
@@ -266,7 +258,7 @@ class Args:
     clearance: float = DockingExpert.clearance
     """m the expert's plans keep between the base and anything: more leaves a clone room for
     its errors"""
-    smooth_dock: bool = False
+    smooth_dock: bool = True
     """steer in from anywhere in a funnel in front of the station (a function of the pose a
     camera sees) instead of stopping at a staging point to within 5 cm and turning on the spot"""
     detector: Literal["oracle", "model"] = "oracle"
@@ -387,17 +379,17 @@ def main(args: Args) -> dict:
         detector_kwargs = (
             dict(checkpoint=str(args.detector_checkpoint)) if args.detector == "model" else {}
         )
-        env = _dock_env(config, furniture=args.furniture, detector_kwargs=detector_kwargs)
+        env = make_dock_env(config, furniture=args.furniture, detector_kwargs=detector_kwargs)
     else:
-        env = gym.make(
-            "MobileDock-v1",
-            obs_mode=args.obs_mode,
+        config = EnvConfig(
+            num_envs=1,
             obstacles=args.obstacles,
-            furniture=args.furniture,
             detector="none",  # the expert reads true poses: no need to render the head camera
             reward_mode="sparse",
             control_mode=args.control_mode,
+            obs_mode=args.obs_mode,
         )
+        env = make_dock_env(config, flat=False, furniture=args.furniture)
     expert = DockingExpert(
         env.unwrapped,
         blind_search=args.blind_search,

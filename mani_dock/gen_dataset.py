@@ -26,7 +26,8 @@ import numpy as np
 import tyro
 from tqdm import tqdm
 
-from mani_dock.perception.coco import coco_document, load_coco, split_ids, write_json_atomic
+from mani_dock.perception.coco import coco_document, load_coco, split_ids
+from mani_dock.runs import atomic_write, write_json_atomic
 
 GENERATOR_VERSION = 2  # bump when the same options would make other images
 
@@ -217,9 +218,8 @@ def _generate_shard(args: Generate, show_progress: bool = True) -> int:
             for lab in labels
         ]
         path = args.out / "images" / image["file_name"]
-        tmp = path.with_name(f".{path.name}.tmp.png")
-        cv2.imwrite(str(tmp), rgb[..., ::-1])
-        os.replace(tmp, path)
+        with atomic_write(path) as tmp:
+            cv2.imwrite(str(tmp), rgb[..., ::-1])
         write_json_atomic(
             _label_path(args.out, i), dict(image=image, annotations=anns)
         )  # last: marks done
@@ -325,9 +325,8 @@ def preview(args: Preview) -> Path:
         [np.concatenate(tiles[r : r + cols], 1) for r in range(0, len(tiles), cols)], 0
     )
     out = args.out or args.dir / "preview.png"
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    cv2.imwrite(str(tmp), sheet)
-    os.replace(tmp, out)
+    with atomic_write(out) as tmp:
+        cv2.imwrite(str(tmp), sheet)
     print(f"wrote {out}")
     return out
 

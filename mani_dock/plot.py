@@ -4,13 +4,13 @@ the share of those episodes that docked (a sparse and a shaped score are not on 
 of the steps that saw the pattern. The JSON also bins the rest of the learning log: crash and
 time-out rates, the extrinsic reward per step, the critic's explained variance, the entropy.
 
-    python -m mani_dock.plot runs/ppo_sparse runs/ppo_bc runs/ppo_shaped --out results/fig5.png
+    python -m mani_dock.plot runs/ppo_sparse runs/ppo_bc runs/ppo_paper --out results/fig5.png
 
 Prints the binned numbers as JSON (last line) so the figure can be checked without looking.
 That JSON can be read back (`--curves-from`) to draw runs whose logs are no longer on this
 machine beside new ones:
 
-    python -m mani_dock.plot runs/ppo_bc --curves-from results/fig5_lm.json --out fig5.png
+    python -m mani_dock.plot runs/ppo_bc --curves-from results/fig5_bc.json --out fig5.png
 """
 
 from __future__ import annotations

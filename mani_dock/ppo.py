@@ -6,6 +6,8 @@
     python -m mani_dock.ppo --reward sparse --bc-demos D.npz --bc-coef 0.5 --exp-name ppo_bc
                                                   # PPO + BC, the paper's other baseline
     python -m mani_dock.ppo --exp-name NAME --resume   # continue a killed run (same options)
+    python -m mani_dock.ppo --env-id PushCube-v1 --no-curriculum --no-detection-memory \
+        --exp-name push_cube                     # the same PPO on any ManiSkill env with rgb
 
 Writes runs/NAME/args.json, runs/NAME/ckpt.pt (everything to resume), runs/NAME/policy.pt (the
 policy alone, for `mani_dock.evaluate`) and policy_<step>.pt at every evaluation, all
@@ -18,7 +20,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -34,12 +36,19 @@ from mani_dock.learning.agent import DockingAgent
 from mani_dock.learning.curriculum import StartCurriculum
 from mani_dock.learning.demos import load_demos, to_branches
 from mani_dock.learning.envs import (
+    DOCK_ENV_ID,
     DockVectorEnv,
     EnvConfig,
     detection_columns,
     resolve_control_mode,
 )
-from mani_dock.learning.policies import load_policy_file, network_options, policy_payload
+from mani_dock.learning.obs_spec import ObsSpec
+from mani_dock.learning.policies import (
+    load_policy_file,
+    network_options,
+    policy_payload,
+    saved_near_range,
+)
 from mani_dock.runs import (
     arg_strings,
     check_run_folder,
@@ -56,6 +65,9 @@ from mani_dock.task.reward import extrinsic_reward_of_vectors
 class Args:
     exp_name: str = "ppo_paper"
     """run name: runs/<exp_name>/"""
+    env_id: str = DOCK_ENV_ID
+    """MobileDock-v1, or any ManiSkill env with rgb observations, trained on its own reward
+    (--reward shaped: its normalized dense one); the options marked MobileDock-v1's then stay off"""
     seed: int = 0
     reward: Literal["shaped", "sparse"] = "shaped"
     """shaped: the paper's extrinsic reward + 1 on docking; sparse: + 1 on docking only"""
@@ -133,14 +145,20 @@ class Args:
     """extra MobileDock-v1 kwargs, e.g. max_episode_steps for quick tests"""
 
 
-# what the network and its observations are: an --init-from policy must share them
-NETWORK_ARGS = (
-    "discrete",
-    "control_mode",
-    "detection_memory",
-    "near_range_m",
-    "laser_memory",
+# MobileDock-v1's own options, with their off values: another --env-id refuses them changed
+DOCK_ONLY_ARGS = dict(
+    obstacles=0,
+    detector="oracle",
+    discrete=False,
+    detection_memory=False,
+    near_range_m=0.0,
+    laser_memory=False,
+    shield=False,
+    collision_penalty=0.1,
+    curriculum=False,
+    train_episode_steps=300,
 )
+
 
 # what a resumed run may change: how long it goes on, how it is watched, where it runs; every
 # other option is the run's and is refused on --resume if it differs
@@ -220,6 +238,15 @@ def main(args: Args) -> dict:
         raise SystemExit(f"--near-range-m must be >= 0, got {args.near_range_m}")
     if args.laser_memory and args.near_range_m <= 0:
         raise SystemExit("--laser-memory feeds the proximity branch: it needs --near-range-m")
+    dock = args.env_id == DOCK_ENV_ID
+    if not dock:
+        for name, off in DOCK_ONLY_ARGS.items():
+            if getattr(args, name) != off:
+                flag = name.replace("_", "-")
+                hint = f"--no-{flag}" if isinstance(off, bool) else f"--{flag} {off}"
+                raise SystemExit(f"--{flag} is MobileDock-v1's: for --env-id {args.env_id} {hint}")
+        if args.bc_demos is not None:
+            raise SystemExit("--bc-demos are the docking expert's: MobileDock-v1 only")
     run = args.runs_dir / args.exp_name
     ckpt_path = run / "ckpt.pt"
     check_run_folder(ckpt_path, args.resume, "a new --exp-name")
@@ -234,35 +261,36 @@ def main(args: Args) -> dict:
             saved = state["args"].get(key, defaults[key])
             if saved != now[key]:
                 raise SystemExit(f"--resume: this run was made with {key}={saved}, not {now[key]}")
-    control_mode = resolve_control_mode(args.control_mode, args.discrete)
+    control_mode = resolve_control_mode(args.control_mode, args.discrete, args.env_id)
+    # this run's observations and actions; the shapes come from the env once it is made
+    wanted = ObsSpec(control_mode, args.discrete, args.detection_memory, args.laser_memory)
     init = None
     if args.init_from is not None:
         init = load_policy_file(args.init_from, device)
-        defaults = arg_strings(Args())
-        made_with = {k: init["args"].get(k, defaults[k]) for k in NETWORK_ARGS}
-        this_run = {k: arg_strings(args)[k] for k in NETWORK_ARGS} | {"control_mode": control_mode}
-        if made_with != this_run:
+        made = ObsSpec.of_saved(init)
+        near = saved_near_range(init["args"])
+        if replace(made, rgb=(), state=()) != wanted or near != args.near_range_m:
             raise SystemExit(
-                f"--init-from {args.init_from} was made with {made_with}; this run uses {this_run}"
+                f"--init-from {args.init_from} was made with other observations or network: "
+                f"{replace(made, rgb=(), state=()).differences(wanted) or ''}"
+                f"{'' if near == args.near_range_m else f' near_range_m: {near}'}"
             )
     demos = load_demos(args.bc_demos, device) if args.bc_demos is not None else None
-    if demos is not None and demos["meta"].get("control_mode") != control_mode:
-        raise SystemExit(
-            f"--bc-demos hold {demos['meta'].get('control_mode')} actions; this run uses "
-            f"{control_mode} (pass --control-mode {demos['meta'].get('control_mode')})"
-        )
-    if demos is not None and demos["meta"].get("detection_memory", False) != args.detection_memory:
-        raise SystemExit(
-            f"--bc-demos were recorded with detection_memory="
-            f"{demos['meta'].get('detection_memory', False)}; this run has --detection-memory "
-            f"{args.detection_memory}"
-        )
-    if demos is not None and demos["meta"]["laser_memory"] != args.laser_memory:
-        raise SystemExit(
-            f"--bc-demos were recorded with laser_memory={demos['meta']['laser_memory']}; this "
-            f"run has --laser-memory {args.laser_memory}"
-        )
+    if demos is not None:
+        # continuous demonstrations serve the discrete branches too (to_branches)
+        recorded = replace(ObsSpec.from_dict(demos["meta"]["obs_spec"]), rgb=(), state=())
+        if recorded.control_mode != control_mode:
+            raise SystemExit(
+                f"--bc-demos hold {recorded.control_mode} actions; this run uses "
+                f"{control_mode} (pass --control-mode {recorded.control_mode})"
+            )
+        if recorded != replace(wanted, discrete=False):
+            raise SystemExit(
+                "--bc-demos were recorded with other observations: "
+                + recorded.differences(replace(wanted, discrete=False))
+            )
     config = EnvConfig(
+        env_id=args.env_id,
         num_envs=args.num_envs,
         obstacles=args.obstacles,
         detector=args.detector,
@@ -273,9 +301,12 @@ def main(args: Args) -> dict:
         shield=args.shield,
         reward_mode="normalized_dense" if args.reward == "shaped" else "sparse",
         sim_backend=args.sim_backend,
-        env_kwargs={"collision_penalty": args.collision_penalty, **args.env_kwargs},
+        env_kwargs=({"collision_penalty": args.collision_penalty} if dock else {})
+        | args.env_kwargs,
     )
-    train_kwargs = {"max_episode_steps": args.train_episode_steps, **config.env_kwargs}
+    train_kwargs = (
+        {"max_episode_steps": args.train_episode_steps} if dock else {}
+    ) | config.env_kwargs
     envs = DockVectorEnv(EnvConfig(**{**asdict(config), "env_kwargs": train_kwargs}), device)
     eval_config = EnvConfig(
         **{
@@ -293,18 +324,21 @@ def main(args: Args) -> dict:
         envs.single_action_space,
         **network_options(args.near_range_m, args.laser_memory, obs_space["state"].shape[0]),
     ).to(device)
-    shapes = dict(rgb=list(obs_space["rgb"].shape), state=list(obs_space["state"].shape))
+    spec = ObsSpec.of_space(obs_space, **wanted.options())
     if demos is not None:
-        if demos["meta"]["obs_shapes"] != shapes:
+        recorded = ObsSpec.from_dict(demos["meta"]["obs_spec"])
+        if recorded != replace(spec, discrete=False):
             raise SystemExit(
-                f"--bc-demos observations {demos['meta']['obs_shapes']} != the env's {shapes}"
+                "--bc-demos observations differ from the env's: "
+                + recorded.differences(replace(spec, discrete=False))
             )
         if args.discrete:
             demos["actions"] = to_branches(demos["actions"], torch.tensor(DEFAULT_STEPS))
     if init is not None:
-        if init["obs_shapes"] != shapes:
+        if ObsSpec.of_saved(init) != spec:
             raise SystemExit(
-                f"--init-from: policy observations {init['obs_shapes']} != the env's {shapes}"
+                "--init-from: policy observations differ from the env's: "
+                + ObsSpec.of_saved(init).differences(spec)
             )
         agent.load_state_dict(init["agent"])
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
@@ -312,9 +346,10 @@ def main(args: Args) -> dict:
     iterations = args.total_timesteps // batch
     start_iteration, global_step = 0, 0
     if state is not None:
-        if state["obs_shapes"] != shapes:
+        if ObsSpec.of_saved(state) != spec:
             raise SystemExit(
-                f"--resume: checkpoint observations {state['obs_shapes']} != env's {shapes}"
+                "--resume: checkpoint observations differ from the env's: "
+                + ObsSpec.of_saved(state).differences(spec)
             )
         agent.load_state_dict(state["agent"])
         optimizer.load_state_dict(state["optimizer"])
@@ -332,12 +367,13 @@ def main(args: Args) -> dict:
     n, t_len = args.num_envs, args.num_steps
     # what the robot saw each step, whatever the reward: the paper's phases (the pattern kept in
     # sight, approached, docked) show in these before a policy docks
-    det_cols = slice(*detection_columns(envs.task_attr("lidar").beams))
-    reward_terms = (
-        tuple(obs_space["rgb"].shape[1::-1]),
-        envs.task_attr("max_pattern_area"),
-        envs.task_attr("reward_max_steps"),
-    )
+    if dock:
+        det_cols = slice(*detection_columns(envs.task_attr("lidar").beams))
+        reward_terms = (
+            tuple(obs_space["rgb"].shape[1::-1]),
+            envs.task_attr("max_pattern_area"),
+            envs.task_attr("reward_max_steps"),
+        )
     detected, extrinsic = (torch.zeros((t_len, n), device=device) for _ in range(2))
     rgb_buf = torch.zeros((t_len, n, *obs_space["rgb"].shape), dtype=torch.uint8, device=device)
     state_buf = torch.zeros((t_len, n, obs_space["state"].shape[0]), device=device)
@@ -366,9 +402,10 @@ def main(args: Args) -> dict:
             actions[step], logprobs[step], values[step] = action, logp, value
             out = envs.step(agent.env_action(action))
             obs, rewards[step] = out["obs"], out["reward"]
-            seen = out["final_obs"]["state"][:, det_cols]  # what this step's reward was of
-            detected[step] = seen[:, 0]
-            extrinsic[step] = extrinsic_reward_of_vectors(seen, *reward_terms)
+            if dock:
+                seen = out["final_obs"]["state"][:, det_cols]  # what this step's reward was of
+                detected[step] = seen[:, 0]
+                extrinsic[step] = extrinsic_reward_of_vectors(seen, *reward_terms)
             next_done = (out["terminated"] | out["truncated"]).float()
             cut = out["truncated"] & ~out["terminated"]  # a time limit: the episode goes on
             final_values[step] = 0.0
@@ -381,7 +418,7 @@ def main(args: Args) -> dict:
                 for key in ("return", "episode_len", "success_once", "fail_once"):
                     if key in ep:
                         writer.add_scalar(f"train/{key}", ep[key], global_step)
-                timed_out = not (ep["success_once"] or ep["fail_once"])
+                timed_out = not (ep.get("success_once") or ep.get("fail_once"))
                 writer.add_scalar("train/timed_out", float(timed_out), global_step)
                 if curriculum is not None and curriculum.record(ep["success_once"] > 0):
                     envs.set_start_ranges(**curriculum.ranges())
@@ -449,8 +486,9 @@ def main(args: Args) -> dict:
         agent.state_norm.update(b_state)
         var_y = b_returns.var()
         explained = float("nan") if var_y == 0 else 1 - (b_returns - b_values).var() / var_y
-        writer.add_scalar("train/detected", detected.mean().item(), global_step)
-        writer.add_scalar("train/extrinsic_reward", extrinsic.mean().item(), global_step)
+        if dock:
+            writer.add_scalar("train/detected", detected.mean().item(), global_step)
+            writer.add_scalar("train/extrinsic_reward", extrinsic.mean().item(), global_step)
         writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], global_step)
         if curriculum is not None:
             writer.add_scalar("charts/curriculum_level", curriculum.level, global_step)
@@ -470,7 +508,7 @@ def main(args: Args) -> dict:
         writer.add_scalar("time/rollout_fps", batch / (t_update - t_rollout), global_step)
         sps = (global_step - start_iteration * batch) / (time.perf_counter() - t0)
         writer.add_scalar("time/steps_per_s", sps, global_step)
-        success = np.mean([r["success_once"] for r in recent]) if recent else float("nan")
+        success = np.mean([r.get("success_once", 0.0) for r in recent]) if recent else float("nan")
         bar.set_postfix(
             steps=global_step,
             sps=f"{sps:.0f}",
@@ -487,7 +525,7 @@ def main(args: Args) -> dict:
                 flush=True,
             )
         saved_args = arg_strings(args)
-        payload = policy_payload(agent, saved_args, shapes)
+        payload = policy_payload(agent, saved_args, spec)
         save_atomic(run / "policy.pt", payload)
         if evaluated:  # the evaluated weights stay, as ManiSkill keeps ckpt_<iteration>.pt
             save_atomic(run / f"policy_{global_step}.pt", payload)
@@ -500,7 +538,7 @@ def main(args: Args) -> dict:
                 global_step=global_step,
                 torch_rng=torch.get_rng_state(),
                 args=saved_args,
-                obs_shapes=shapes,
+                obs_spec=spec.to_dict(),
                 curriculum=curriculum.state_dict() if curriculum is not None else None,
             ),
         )

@@ -8,6 +8,7 @@ import hashlib
 import json
 import os
 import random
+from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -77,8 +78,28 @@ def folder_lock(folder: Path):
         yield
 
 
+@contextlib.contextmanager
+def atomic_write(path: Path) -> Iterator[Path]:
+    """The one way files are written: yields a hidden temporary name beside `path`, with the
+    same suffix (writers that pick a format by it still do), renamed to `path` when the block
+    ends and removed if it fails: a kill never leaves half a file under the real name."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def save_atomic(path: Path, payload: dict) -> None:
-    """torch.save to a temporary name, then rename: a kill never leaves half a checkpoint."""
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
+    """torch.save, atomically."""
+    with atomic_write(path) as tmp:
+        torch.save(payload, tmp)
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Compact, key-sorted JSON, atomically."""
+    with atomic_write(path) as tmp:
+        tmp.write_text(json.dumps(data, sort_keys=True, separators=(",", ":")) + "\n")

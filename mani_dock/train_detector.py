@@ -25,7 +25,6 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from mani_dock.perception.coco import write_json_atomic
 from mani_dock.perception.data import PatternDataset, collate, eval_transforms, train_transforms
 from mani_dock.perception.metrics import coco_map, predict
 from mani_dock.perception.model import (
@@ -38,7 +37,14 @@ from mani_dock.perception.model import (
     load_checkpoint,
     save_checkpoint,
 )
-from mani_dock.runs import arg_strings, check_run_folder, pick_device, save_atomic, seed_everything
+from mani_dock.runs import (
+    arg_strings,
+    check_run_folder,
+    pick_device,
+    save_atomic,
+    seed_everything,
+    write_json_atomic,
+)
 
 
 @dataclass

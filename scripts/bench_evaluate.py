@@ -19,7 +19,7 @@ from pathlib import Path
 
 import tyro
 
-from mani_dock.perception.coco import write_json_atomic
+from mani_dock.runs import write_json_atomic
 
 
 @dataclass

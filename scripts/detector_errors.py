@@ -23,11 +23,12 @@ import torch
 import tyro
 
 from mani_dock.gen_dataset import GENERATOR_VERSION, Generate, arranged_scenes
-from mani_dock.perception.coco import load_coco, write_json_atomic
+from mani_dock.perception.coco import load_coco
 from mani_dock.perception.data import PatternDataset
 from mani_dock.perception.dataset_scene import is_labelled
 from mani_dock.perception.metrics import coco_map, match_detections, predict
 from mani_dock.perception.model import load_checkpoint
+from mani_dock.runs import write_json_atomic
 
 
 @dataclass

@@ -49,9 +49,9 @@ def test_proximity_is_zero_beyond_the_near_range_and_one_at_the_scanner():
 
 
 def test_the_proximity_branch_reads_the_laser_columns_of_the_flat_state():
-    from mani_dock.learning.envs import EnvConfig, _dock_env, detection_columns, laser_columns
+    from mani_dock.learning.envs import EnvConfig, detection_columns, laser_columns, make_dock_env
 
-    env = _dock_env(EnvConfig(num_envs=1, detection_memory=True))
+    env = make_dock_env(EnvConfig(num_envs=1, detection_memory=True))
     try:
         obs, _ = env.reset(seed=5)
         start, stop = laser_columns()

@@ -166,7 +166,7 @@ def test_a_killed_recording_resumes_where_it_stopped(tmp_path, dart_demos, monke
         assert torch.equal(resumed[key], whole[key])
     assert (
         resumed["meta"]["episodes"] == 2
-        and resumed["meta"]["obs_shapes"] == (whole["meta"]["obs_shapes"])
+        and resumed["meta"]["obs_spec"] == whole["meta"]["obs_spec"]
     )
     # a finished file is never overwritten: the same options are done, others refused
     with pytest.raises(SystemExit, match="already recorded with these options"):

@@ -180,13 +180,13 @@ def test_a_shielded_evaluation_is_its_own_evaluation(tmp_path):
     with pytest.raises(SystemExit, match="another evaluation"):
         main(Args(**base))
     with pytest.raises(SystemExit, match="another evaluation"):
-        main(Args(**base, shield=True, shield_escape=False))
+        main(Args(**base, shield=True, shield_margin=0.05))
 
 
 def test_the_shield_entry_reads_back_as_written():
-    for margin, escape in ((0.01, True), (0.05, False)):
-        assert parse_shield_entry(shield_entry(margin, escape)) == (True, margin, escape)
-    assert parse_shield_entry(None) == (False, Args.shield_margin, Args.shield_escape)
+    for margin in (0.01, 0.05):
+        assert parse_shield_entry(shield_entry(margin)) == (True, margin)
+    assert parse_shield_entry(None) == (False, Args.shield_margin)
     with pytest.raises(ValueError, match="unreadable shield entry"):
         parse_shield_entry("margin 1 cm")
 
@@ -199,7 +199,7 @@ def test_a_folders_config_reads_back_as_its_options_and_old_tasks_are_refused(tm
         obstacles=2,
         seed=9,
         shield=True,
-        shield_escape=False,
+        shield_margin=0.05,
         odometry_noise=(0.02, 0.0175),
     )
     config = _config(args)

@@ -72,9 +72,14 @@ def test_the_env_remembers_an_obstacle_its_laser_no_longer_sees():
 
 
 def test_the_proximity_branch_reads_the_memory_columns_of_the_flat_state():
-    from mani_dock.learning.envs import EnvConfig, _dock_env, laser_columns, laser_memory_columns
+    from mani_dock.learning.envs import (
+        EnvConfig,
+        laser_columns,
+        laser_memory_columns,
+        make_dock_env,
+    )
 
-    env = _dock_env(EnvConfig(num_envs=1, detection_memory=True, laser_memory=True))
+    env = make_dock_env(EnvConfig(num_envs=1, detection_memory=True, laser_memory=True))
     try:
         obs, _ = env.reset(seed=5)
         dim = obs["state"].shape[1]

@@ -10,7 +10,9 @@ from mani_dock.ppo import main
 
 
 def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
+    threads = torch.get_num_threads()
     main(ppo_args(tmp_path))
+    assert torch.get_num_threads() == threads  # the workers' one thread stays in the workers
     state = torch.load(tmp_path / "tiny" / "ckpt.pt", weights_only=True)
     assert state["iteration"] == 2 and state["global_step"] == 32
     assert state["curriculum"]["level"] == 0  # the start curriculum travels with the run
@@ -29,6 +31,17 @@ def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
         with pytest.raises(SystemExit, match=f"made with {next(iter(changed))}="):
             main(ppo_args(tmp_path, total_timesteps=64, resume=True, **changed))
     assert torch.load(tmp_path / "tiny" / "ckpt.pt", weights_only=True)["global_step"] == 48
+
+
+def test_ppo_trains_on_another_maniskill_env(tmp_path, ppo_args):
+    """ManiSkill's PPO baseline, extended: the same PPO and network on PushCube-v1's rgb."""
+    with pytest.raises(SystemExit, match="--no-detection-memory"):
+        main(ppo_args(tmp_path, env_id="PushCube-v1", env_kwargs={}))
+    push = dict(env_id="PushCube-v1", curriculum=False, detection_memory=False)
+    main(ppo_args(tmp_path, env_kwargs=dict(max_episode_steps=8), **push))
+    policy = torch.load(tmp_path / "tiny" / "policy.pt", weights_only=True)
+    assert policy["obs_spec"]["rgb"][:2] == [128, 128]  # PushCube's camera, not the head's
+    assert policy["agent"]["actor.weight"].shape[0] == 8  # Panda's joint deltas and gripper
 
 
 def test_ppo_rejects_bad_options(tmp_path, ppo_args):
@@ -53,7 +66,16 @@ def demos(tmp_path_factory):
     from mani_dock.expert import main as expert_main
 
     path = tmp_path_factory.mktemp("demos") / "expert.npz"
-    expert_main(ExpertArgs(episodes=1, seed=1, furniture=0, detection_memory=True, record=path))
+    expert_main(
+        ExpertArgs(
+            episodes=1,
+            seed=1,
+            furniture=0,
+            detection_memory=True,
+            control_mode="pd_base_vel_tilt_delta",
+            record=path,
+        )
+    )
     return path
 
 
@@ -82,7 +104,7 @@ def test_ppo_with_behaviour_cloning_and_its_policy_evaluates(tmp_path, demos, pp
     torch.save(state, policy)  # retrained under the same name: not the same evaluation
     with pytest.raises(SystemExit, match="another evaluation"):
         evaluate(EvalArgs(checkpoint=policy, episodes=1, time_limit_s=1.0, out=tmp_path / "e"))
-    state["obs_shapes"]["state"] = [3]
+    state["obs_spec"]["state"] = [3]
     torch.save(state, tmp_path / "other.pt")
     with pytest.raises(SystemExit, match="trained on observations"):
         evaluate(EvalArgs(checkpoint=tmp_path / "other.pt", episodes=1, out=tmp_path / "f"))

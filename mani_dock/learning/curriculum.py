@@ -3,7 +3,8 @@ start region widens to the task's full one as the policy docks.
 
 Docking rewards a 5 cm, 10 degree arrival, which random exploration from 4 m and 60 degrees off
 never finds: the untrained policy's actions dock from about 1 in 10 starts 0.3-0.5 m straight
-ahead, and from none of 20 starts 0.5-0.7 m out (`scripts/random_docking.py`), so the first level
+ahead, and from none of 20 starts 0.5-0.7 m out (`results/random_docking.jsonl`, printed by
+`python scripts/random_docking.py --ranges 0.3 0.5 0.5 0.7 0.7 1.0`), so the first level
 starts where it does, and what is learned there carries outwards. The evaluation always uses the
 full region.
 """

@@ -7,13 +7,15 @@ state) and the expert's continuous actions, in one compressed .npz written atomi
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from mani_dock.learning.obs_spec import ObsSpec
+from mani_dock.runs import atomic_write
 
 DEMO_FORMAT = "mani_dock.demos/1"
 
@@ -25,16 +27,15 @@ def save_demos(
         raise ValueError("rgb, state and actions need one row per step")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.npz")
     meta = dict(meta, format=DEMO_FORMAT, steps=len(actions))
-    np.savez_compressed(
-        tmp,
-        rgb=rgb.astype(np.uint8),
-        state=state.astype(np.float32),
-        actions=actions.astype(np.float32),
-        meta=np.array(json.dumps(meta)),
-    )
-    os.replace(tmp, path)
+    with atomic_write(path) as tmp:
+        np.savez_compressed(
+            tmp,
+            rgb=rgb.astype(np.uint8),
+            state=state.astype(np.float32),
+            actions=actions.astype(np.float32),
+            meta=np.array(json.dumps(meta)),
+        )
 
 
 STEP_KEYS = ("rgb", "state", "actions")
@@ -126,9 +127,8 @@ class EpisodeParts:
         )
         first = len(self.results) - len(self._new_results)
         part = self.dir / f"part_{first:06d}.npz"
-        tmp = part.with_name(part.stem + ".tmp.npz")
-        np.savez_compressed(tmp, **chunk, results=np.array(json.dumps(self._new_results)))
-        os.replace(tmp, part)
+        with atomic_write(part) as tmp:
+            np.savez_compressed(tmp, **chunk, results=np.array(json.dumps(self._new_results)))
         if chunk:
             self._saved.append(chunk)
         self._new, self._new_results = [], []
@@ -145,14 +145,22 @@ class EpisodeParts:
         steps = self.steps()
         if not steps:
             raise SystemExit("no docked episode to record")
-        shapes = {k: list(steps[k].shape[1:]) for k in ("rgb", "state")}
-        save_demos(self.path, **steps, meta=dict(meta, obs_shapes=shapes, recording=self.options))
+        spec = ObsSpec(
+            control_mode=meta["control_mode"],
+            detection_memory=bool(meta.get("detection_memory", False)),
+            laser_memory=bool(meta.get("laser_memory", False)),
+            rgb=tuple(steps["rgb"].shape[1:]),
+            state=tuple(steps["state"].shape[1:]),
+        )
+        save_demos(
+            self.path, **steps, meta=dict(meta, obs_spec=spec.to_dict(), recording=self.options)
+        )
         shutil.rmtree(self.dir, ignore_errors=True)
         return len(steps["actions"])
 
 
 # what every file of one training set must agree on
-SHARED_META = ("control_mode", "detection_memory", "laser_memory", "obs_shapes")
+SHARED_META = ("obs_spec",)
 
 
 def load_demos(paths: Path | Sequence[Path], device: torch.device | str = "cpu") -> dict:
@@ -197,6 +205,7 @@ def _load_one(path: Path, device: torch.device | str) -> dict:
     if meta.get("format") != DEMO_FORMAT or len(arrays["actions"]) == 0:
         raise SystemExit(f"{path} is not a non-empty {DEMO_FORMAT} file")
     meta.setdefault("laser_memory", False)  # files from before the option had none
+    meta["obs_spec"] = ObsSpec.of_saved(meta).to_dict()  # files from before the spec: their facts
     return dict(arrays, meta=meta)
 
 

@@ -1,4 +1,5 @@
-"""The one place that builds vectorized MobileDock-v1 envs for learning.
+"""The one place that builds MobileDock-v1 envs for every command (`make_dock_env`), and the
+vectorized ones learning runs on (`DockVectorEnv`).
 
 CPU: one ManiSkill env per process (`CPUGymWrapper`) in a gymnasium `AsyncVectorEnv`;
 GPU: `num_envs` parallel envs on `physx_cuda` with batched rendering (`ManiSkillVectorEnv`).
@@ -10,6 +11,7 @@ per-episode metrics.
 
 from __future__ import annotations
 
+import multiprocessing
 from dataclasses import dataclass, field
 
 import gymnasium as gym
@@ -19,9 +21,14 @@ import torch
 from mani_dock.task.laser_memory import SECTORS as LASER_MEMORY_SECTORS
 from mani_dock.task.sensors import LidarSpec
 
+DOCK_ENV_ID = "MobileDock-v1"
+
 
 @dataclass
 class EnvConfig:
+    env_id: str = DOCK_ENV_ID
+    """MobileDock-v1, or any ManiSkill env with rgb observations (then only num_envs,
+    reward_mode, control_mode, sim_backend, obs_mode, env_kwargs, video_dir apply)"""
     num_envs: int = 2
     obstacles: int = 0
     reward_mode: str = "normalized_dense"
@@ -31,8 +38,8 @@ class EnvConfig:
     """the paper's discrete actions (translate / rotate / tilt branches)"""
     sim_backend: str = "auto"
     """auto: physx_cuda with a GPU and num_envs > 1, else physx_cpu (one env per process)"""
-    control_mode: str = "pd_base_vel_tilt_delta"
-    """the robot's controller (the discrete actions need the delta one)"""
+    control_mode: str | None = "pd_base_vel_tilt_delta"
+    """the robot's controller (the discrete actions need the delta one; None: the env's own)"""
     detection_memory: bool = False
     """add the robot's memory of its last detection to the state (MobileDock-v1's option)"""
     laser_memory: bool = False
@@ -42,8 +49,8 @@ class EnvConfig:
     (`mani_dock.task.shield.LaserShield`)"""
     shield_margin: float = 0.01
     """m the shield keeps between the base and what the laser has seen"""
-    shield_escape: bool = True
-    """where every way ahead is blocked, the shield turns to one side until one opens"""
+    obs_mode: str = "rgb"
+    """MobileDock-v1's obs mode (the learning envs flatten "rgb" into {"rgb", "state"})"""
     env_kwargs: dict = field(default_factory=dict)
     worker_threads: int = 1
     """torch threads in each CPU env process (0: torch's default, one per core)"""
@@ -74,9 +81,13 @@ def laser_memory_columns(state_dim: int, sectors: int = LASER_MEMORY_SECTORS) ->
     return state_dim - sectors, state_dim
 
 
-def resolve_control_mode(control_mode: str, discrete: bool) -> str:
+def resolve_control_mode(
+    control_mode: str, discrete: bool, env_id: str = DOCK_ENV_ID
+) -> str | None:
     """PPO's controller: "auto" is a tilt target for continuous actions, tilt steps for the
-    paper's discrete ones (which need them)."""
+    paper's discrete ones (which need them); another env's own default (None)."""
+    if env_id != DOCK_ENV_ID:
+        return None if control_mode == "auto" else control_mode
     if control_mode == "auto":
         return "pd_base_vel_tilt_delta" if discrete else "pd_base_vel_tilt_pos"
     if discrete and control_mode != "pd_base_vel_tilt_delta":
@@ -84,9 +95,11 @@ def resolve_control_mode(control_mode: str, discrete: bool) -> str:
     return control_mode
 
 
-def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
-    """MobileDock-v1 with flattened {"rgb", "state"} observations (and discrete actions); with
-    `config.video_dir`, ManiSkill's RecordEpisode writes a video of every episode there."""
+def make_dock_env(config: EnvConfig, flat: bool = True, **make_kwargs) -> gym.Env:
+    """MobileDock-v1 as `config` says, through the laser shield if it asks; with
+    `config.video_dir`, ManiSkill's RecordEpisode writes a video of every episode there.
+    `flat`: observations flattened to {"rgb", "state"} (and the discrete actions, if asked),
+    as the learned policies read them; otherwise the env's own dict observations."""
     from mani_skill.utils.wrappers.flatten import FlattenRGBDObservationWrapper
     from mani_skill.utils.wrappers.record import RecordEpisode
 
@@ -96,9 +109,24 @@ def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
 
     if config.video_dir is not None:
         make_kwargs["render_mode"] = "rgb_array"
+    if config.env_id != DOCK_ENV_ID:
+        if config.control_mode is not None:
+            make_kwargs["control_mode"] = config.control_mode
+        env = gym.make(
+            config.env_id,
+            obs_mode=config.obs_mode,
+            reward_mode=config.reward_mode,
+            **make_kwargs,
+            **config.env_kwargs,
+        )
+        if config.video_dir is not None:
+            env = RecordEpisode(env, config.video_dir, save_trajectory=False)
+        return (
+            FlattenRGBDObservationWrapper(env, rgb=True, depth=False, state=True) if flat else env
+        )
     env = gym.make(
         "MobileDock-v1",
-        obs_mode="rgb",
+        obs_mode=config.obs_mode,
         reward_mode=config.reward_mode,
         obstacles=config.obstacles,
         detector=config.detector,
@@ -110,9 +138,11 @@ def _dock_env(config: EnvConfig, **make_kwargs) -> gym.Env:
     )
     if config.shield:
         # on the env itself: it reads the scan in the dict observations
-        env = LaserShield(env, margin=config.shield_margin, escape=config.shield_escape)
+        env = LaserShield(env, margin=config.shield_margin)
     if config.video_dir is not None:
         env = RecordEpisode(env, config.video_dir, save_trajectory=False, video_fps=10)
+    if not flat:
+        return env
     env = FlattenRGBDObservationWrapper(env, rgb=True, depth=False, state=True)
     return DiscreteDockActions(env) if config.discrete else env
 
@@ -124,11 +154,12 @@ def _cpu_env(config: EnvConfig):
         from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 
         # one torch thread per worker: the renderer already uses every core, and oversubscribed
-        # workers run 2-3x slower (scripts/bench_vector_env.py)
-        if config.worker_threads:
+        # workers run 2-3x slower (scripts/bench_vector_env.py); not in the learner's process,
+        # where AsyncVectorEnv builds a first env to read the spaces and PPO's update needs both
+        if config.worker_threads and multiprocessing.parent_process() is not None:
             torch.set_num_threads(config.worker_threads)
 
-        return CPUGymWrapper(_dock_env(config), record_metrics=True)
+        return CPUGymWrapper(make_dock_env(config), record_metrics=True)
 
     return thunk
 
@@ -149,7 +180,7 @@ class DockVectorEnv:
         if self.gpu:
             from mani_skill.vector.wrappers.gymnasium import ManiSkillVectorEnv
 
-            env = _dock_env(config, num_envs=config.num_envs, sim_backend="physx_cuda")
+            env = make_dock_env(config, num_envs=config.num_envs, sim_backend="physx_cuda")
             self.env = ManiSkillVectorEnv(
                 env, config.num_envs, auto_reset=True, record_metrics=True
             )

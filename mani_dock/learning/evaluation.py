@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 from pathlib import Path
 
 import numpy as np
+
+from mani_dock.runs import atomic_write
+from mani_dock.task.geometry import wrap_angle
 
 EPISODE_FIELDS = (
     "episode",
@@ -37,7 +39,7 @@ def start_geometry(
     distance = float(np.hypot(*d))
     bearing = math.degrees(math.atan2(-d[1], d[0]))
     offset = math.atan2(d[1], d[0]) - start_yaw
-    offset = (offset + math.pi) % (2 * math.pi) - math.pi
+    offset = wrap_angle(offset)
     return distance, bearing, math.degrees(offset)
 
 
@@ -128,11 +130,9 @@ def save_figure(fig, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp, dpi=120)
+    with atomic_write(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def read_episodes(path: Path) -> list[dict]:
@@ -173,12 +173,10 @@ def _parse(raw: dict) -> dict:
 
 def write_episodes(path: Path, rows: list[dict]) -> None:
     """Rewrite the CSV with `rows` (atomically), ready to be appended to."""
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as f:
+    with atomic_write(path) as tmp, tmp.open("w", newline="") as f:
         writer = csv.DictWriter(f, EPISODE_FIELDS)
         writer.writeheader()
         writer.writerows(rows)
-    os.replace(tmp, path)
 
 
 def append_episode(path: Path, row: dict) -> None:

@@ -17,16 +17,16 @@ from mani_dock.learning.agent import DockingAgent
 from mani_dock.learning.envs import (
     laser_columns,
     laser_memory_columns,
-    resolve_control_mode,
 )
+from mani_dock.learning.obs_spec import ObsSpec
 from mani_dock.task.robot import Giraff
 
 POLICY_FORMAT = "mani_dock.policy/1"
 
 
-def policy_payload(agent: DockingAgent, args: dict, obs_shapes: dict) -> dict:
-    """What a policy file holds: the weights, the run's options and the observation shapes."""
-    return dict(format=POLICY_FORMAT, agent=agent.state_dict(), args=args, obs_shapes=obs_shapes)
+def policy_payload(agent: DockingAgent, args: dict, spec: ObsSpec) -> dict:
+    """What a policy file holds: the weights, the run's options and its observation spec."""
+    return dict(format=POLICY_FORMAT, agent=agent.state_dict(), args=args, obs_spec=spec.to_dict())
 
 
 def network_options(near_range_m: float, laser_memory: bool = False, state_dim: int = 0) -> dict:
@@ -47,7 +47,7 @@ def saved_near_range(args: dict) -> float:
 
 
 def load_policy_file(path: Path, device: torch.device | str = "cpu") -> dict:
-    """A policy file (`policy.pt`, `models/ppo_shaped.pt`) or a PPO run's `ckpt.pt`."""
+    """A policy file (`policy.pt`, `models/ppo_paper.pt`) or a PPO run's `ckpt.pt`."""
     path = Path(path)
     if not path.is_file():
         raise SystemExit(f"policy checkpoint {path} does not exist")
@@ -55,7 +55,10 @@ def load_policy_file(path: Path, device: torch.device | str = "cpu") -> dict:
         state = torch.load(path, map_location=device, weights_only=True)
     except Exception as exc:  # truncated or not a torch file
         raise SystemExit(f"{path} is not a readable policy checkpoint: {exc}") from None
-    missing = {"agent", "args", "obs_shapes"} - set(state if isinstance(state, dict) else ())
+    keys = set(state if isinstance(state, dict) else ())
+    missing = {"agent", "args"} - keys
+    if not keys & {"obs_spec", "obs_shapes"}:  # the spec, or the shapes older files kept
+        missing.add("obs_spec")
     if missing:
         raise SystemExit(f"{path} is not a mani_dock policy: it lacks {sorted(missing)}")
     return state
@@ -70,12 +73,10 @@ class PPOPolicy:
     def __init__(self, path: Path, device: torch.device | str = "cpu"):
         self.state = load_policy_file(path, device)
         self.args = self.state["args"]
-        self.discrete = self.args.get("discrete") == "True"
-        self.control_mode = resolve_control_mode(
-            self.args.get("control_mode", "pd_base_vel_tilt_delta"), self.discrete
-        )
-        self.detection_memory = self.args.get("detection_memory") == "True"
-        self.laser_memory = self.args.get("laser_memory") == "True"
+        self.spec = ObsSpec.of_saved(self.state)
+        self.discrete, self.control_mode = self.spec.discrete, self.spec.control_mode
+        self.detection_memory = self.spec.detection_memory
+        self.laser_memory = self.spec.laser_memory
         self.device = torch.device(device)
         self.agent: DockingAgent | None = None
 
@@ -84,11 +85,11 @@ class PPOPolicy:
         space = env.unwrapped.single_observation_space  # FlattenRGBD updates the base env's
         # the discrete wrapper, when there, is outermost and has its own action space
         actions = getattr(env, "single_action_space", env.unwrapped.single_action_space)
-        shapes = dict(rgb=list(space["rgb"].shape), state=list(space["state"].shape))
-        if shapes != self.state["obs_shapes"]:
+        env_spec = ObsSpec.of_space(space, **self.spec.options())
+        if env_spec != self.spec:
             raise SystemExit(
-                f"the policy was trained on observations {self.state['obs_shapes']}, "
-                f"this env gives {shapes}"
+                f"the policy was trained on observations other than this env's "
+                f"({self.spec.differences(env_spec)})"
             )
         self.agent = DockingAgent(
             tuple(space["rgb"].shape[:2]),
@@ -115,7 +116,7 @@ class PPOPolicy:
 class ExpertPolicy:
     """`mani_dock.expert.DockingExpert`: plans with the true poses (an upper bound, not a peer)."""
 
-    control_mode = "pd_base_vel_tilt_delta"
+    control_mode = "pd_base_vel_tilt_pos"  # the expert the demonstrations come from
     flat = False
     obs_mode = "state"
     discrete = False

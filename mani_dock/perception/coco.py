@@ -3,22 +3,9 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
-from typing import Any
 
 CATEGORY = {"id": 1, "name": "charging_pattern", "supercategory": "marker"}
-
-
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write to a temporary name, then rename: a reader never sees half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as f:
-        json.dump(data, f, sort_keys=True, separators=(",", ":"))
-        f.write("\n")
-    os.replace(tmp, path)
 
 
 def coco_document(images: list[dict], annotations: list[dict], info: dict) -> dict:

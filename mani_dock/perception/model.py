@@ -3,7 +3,6 @@ checkpoint format that carries them, and the env backend that runs one batched."
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +16,7 @@ from torchvision.models.detection import (
 from torchvision.models.detection.anchor_utils import AnchorGenerator, DefaultBoxGenerator
 
 from mani_dock.paths import SHIPPED_DETECTOR
+from mani_dock.runs import save_atomic
 from mani_dock.task.detection import CameraFrame, Detections
 
 CHECKPOINT_FORMAT = "mani_dock.detector/1"
@@ -116,11 +116,7 @@ def save_checkpoint(path: Path, model: torch.nn.Module, arch: str, model_kwargs:
         state_dict=model.state_dict(),
         **(extra or {}),
     )
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
+    save_atomic(Path(path), payload)
 
 
 def load_checkpoint(path: Path, map_location="cpu") -> tuple[torch.nn.Module, dict]:

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import io
-import os
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from mani_dock.runs import atomic_write
 
 
 class _BoxesScoresLabels(torch.nn.Module):
@@ -27,25 +28,25 @@ class _BoxesScoresLabels(torch.nn.Module):
 def export_onnx(model: torch.nn.Module, path: Path | io.BytesIO, height: int, width: int):
     """Export for one (3, H, W) float image in [0, 1]; outputs boxes, scores, labels. A path is
     written atomically (a temporary name, then renamed); a BytesIO is filled in memory."""
-    in_memory = isinstance(path, io.BytesIO)
-    if not in_memory:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-    target = path if in_memory else str(path.with_name(path.name + ".tmp"))
-    example = torch.rand(3, height, width)
+    if isinstance(path, io.BytesIO):
+        _export(model, path, height, width)
+        return path
+    with atomic_write(Path(path)) as tmp:
+        _export(model, str(tmp), height, width)
+    return path
+
+
+def _export(model: torch.nn.Module, target: str | io.BytesIO, height: int, width: int) -> None:
     model.eval()
     torch.onnx.export(
         _BoxesScoresLabels(model),
-        ([example],),
+        ([torch.rand(3, height, width)],),
         target,
         dynamo=False,
         opset_version=17,
         input_names=["image"],
         output_names=["boxes", "scores", "labels"],
     )
-    if not in_memory:
-        os.replace(target, path)
-    return path
 
 
 def one_thread_session(model: Path | bytes):

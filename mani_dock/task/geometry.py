@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import math
+from typing import TypeVar
 
+import numpy as np
 import torch
 
+Angle = TypeVar("Angle", float, np.ndarray, torch.Tensor)
 
-def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
-    """Angle wrapped to [-pi, pi)."""
-    return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
+
+def wrap_angle(angle: Angle) -> Angle:
+    """Angle wrapped to [-pi, pi): a float, a numpy array or a tensor (floor modulo in each)."""
+    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 def yaw_to_quat(yaw: torch.Tensor) -> torch.Tensor:

@@ -16,6 +16,8 @@ import torch
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils.structs import Link, Pose
 
+from mani_dock.task.geometry import wrap_angle
+
 HEAD_CAMERA_UID = "head_camera"
 LIDAR_UID_PREFIX = "lidar_"
 MAX_DEGREES_PER_LIDAR_CAMERA = 120.0  # pinhole distortion grows fast beyond this
@@ -157,7 +159,7 @@ def beam_sector_pixels(spec: LidarSpec) -> np.ndarray:
     flat_angles = spec.pixel_angles().reshape(-1)
     offset = flat_angles[None, :] - angles[:, None]
     if spec.fov_deg >= 360.0:
-        offset = (offset + math.pi) % (2 * math.pi) - math.pi
+        offset = wrap_angle(offset)
     in_sector = np.abs(offset) <= spec.beam_spacing() / 2
     in_sector[np.arange(len(angles)), np.abs(offset).argmin(1)] = True
     width = int(in_sector.sum(1).max())

@@ -199,12 +199,10 @@ class LaserShield(gym.Wrapper):
         horizon_s: float = 0.8,
         margin: float = 0.01,
         docking_fill: float = 0.3,
-        escape: bool = True,
     ):
         super().__init__(env)
         u = env.unwrapped
         self.horizon_s, self.margin, self.docking_fill = horizon_s, margin, docking_fill
-        self.escape = escape
         # per env: 0, or the side (+1 left, -1 right) it turns to while its way ahead is blocked
         self.escaping = torch.zeros(u.num_envs)
         self.memory = ScanMemory(u.num_envs)
@@ -270,10 +268,9 @@ class LaserShield(gym.Wrapper):
             docking = self.standing_aside()
             safe_v = torch.where(docking, command[:, 0], safe_v)
             safe_w = torch.where(docking, command[:, 1], safe_w)
-        if self.escape:
-            safe_w, self.escaping = escape_turn(
-                self.escaping, points, command[:, 0], command[:, 1], safe_v, safe_w
-            )
+        safe_w, self.escaping = escape_turn(
+            self.escaping, points, command[:, 0], command[:, 1], safe_v, safe_w
+        )
         changed = (safe_v != command[:, 0]) | (safe_w != command[:, 1])
         if not changed.any():
             return action
