@@ -42,6 +42,7 @@ def dart_demos(tmp_path_factory):
             furniture=0,
             record=path,
             action_noise=0.3,
+            detection_memory=True,  # as the recipe's PPO reads
             control_mode="pd_base_vel_tilt_pos",
         )
     )
@@ -135,7 +136,7 @@ def test_a_killed_recording_resumes_where_it_stopped(tmp_path, dart_demos, monke
 
     record = tmp_path / "dart.npz"
     args = dict(episodes=2, seed=3, furniture=0, record=record, action_noise=0.3)
-    args.update(control_mode="pd_base_vel_tilt_pos", save_every=1)
+    args.update(control_mode="pd_base_vel_tilt_pos", detection_memory=True, save_every=1)
     run, seeds = expert_module.run_episode, []
 
     def killed_at_the_second(env, expert, seed, *rest):
@@ -148,7 +149,7 @@ def test_a_killed_recording_resumes_where_it_stopped(tmp_path, dart_demos, monke
     with pytest.raises(KeyboardInterrupt):
         expert_module.main(ExpertArgs(**args))
     assert not record.exists() and len(list(tmp_path.glob("dart.parts/part_*.npz"))) == 1
-    (tmp_path / "dart.parts" / "part_000001.tmp.npz").write_bytes(b"killed while writing")
+    (tmp_path / "dart.parts" / ".part_000001.tmp.npz").write_bytes(b"killed while writing")
     with pytest.raises(SystemExit, match="seed='3' there, '4' now"):
         expert_module.main(ExpertArgs(**{**args, "seed": 4}))  # refused before any episode
     assert seeds == [3, 4]

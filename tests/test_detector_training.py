@@ -176,8 +176,8 @@ def test_anchor_scales_and_init_from(tiny_dataset, two_epoch_run, tmp_path, caps
     fine = dict(model.named_parameters())
     assert fine.keys() == start.keys()
     assert all(torch.allclose(fine[k], start[k], atol=1e-6) for k in start)
-    with pytest.raises(SystemExit, match="anchor_scales"):
-        _train(tiny_dataset, out, epochs=1, resume=True)
+    with pytest.raises(SystemExit, match="anchor_scales"):  # the first option that differs
+        _train(tiny_dataset, out, epochs=1, resume=True, lr=1e-12)
     with pytest.raises(SystemExit, match="7 values"):
         _train(tiny_dataset, tmp_path / "f", epochs=1, anchor_scales=(0.1, 0.2))
     with pytest.raises(SystemExit, match="rise"):

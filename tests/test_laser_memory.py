@@ -143,5 +143,5 @@ def test_laser_memory_from_recording_to_bc_to_evaluation(tmp_path, ppo_args):
         ppo_main(ppo_args(tmp_path, **tiny, init_from=policy))  # a run without the memory
     with pytest.raises(SystemExit, match="needs --near-range-m"):
         ppo_main(ppo_args(tmp_path, **{**tiny, "near_range_m": 0.0}, laser_memory=True))
-    with pytest.raises(SystemExit, match="laser_memory=True"):
+    with pytest.raises(SystemExit, match="laser_memory: True != False"):
         ppo_main(ppo_args(tmp_path, **tiny, bc_demos=(demos,), bc_coef=0.5))

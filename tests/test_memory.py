@@ -115,8 +115,8 @@ def test_several_demo_files_are_one_set_if_they_agree(tmp_path):
 def test_ppo_refuses_demos_or_weights_with_other_memory(tmp_path, ppo_args):
     from mani_dock.ppo import main
 
-    demos = _fake_demos(tmp_path / "m.npz", memory=True)
-    with pytest.raises(SystemExit, match="detection_memory=True"):
+    demos = _fake_demos(tmp_path / "m.npz", memory=False)  # PPO reads the memory by default
+    with pytest.raises(SystemExit, match="detection_memory: False != True"):
         main(
             ppo_args(tmp_path, bc_demos=(demos,), bc_coef=0.5, control_mode="pd_base_vel_tilt_pos")
         )
