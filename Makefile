@@ -18,20 +18,22 @@ lint: setup
 
 # The paper's method, the recipe: PPO on the shaped reward (eq. 3 + 1 on docking, oracle
 # detections) from random weights, no demonstrations, no shield, with a start curriculum (our
-# addition), 350k env steps (`python -m mani_dock.ppo`'s defaults: runs/ppo_paper, ~2 h on 2
+# addition), 358k env steps (`python -m mani_dock.ppo`'s defaults: runs/ppo_paper, ~2 h on 2
 # cores); then the paper's evaluation of the policy alone on 500 tasks per scenario with the
-# shipped detector in the loop. A rerun after a kill resumes the run.
+# shipped detector in the loop, into the run folder. A rerun after a kill resumes the run and
+# its evaluations. models/ppo_paper.pt is this run's policy.pt; results/eval/ppo_paper_* its
+# evaluations (docs/results.md has their commands).
 PAPER := runs/ppo_paper
 EVAL := $(PY) -m mani_dock.evaluate --episodes 500 --seed 100000 --detector model --workers 2
 
 train: setup
 	$(PY) -m mani_dock.ppo --no-capture-video $(if $(wildcard $(PAPER)/ckpt.pt),--resume,)
-	$(EVAL) --checkpoint $(PAPER)/policy.pt --out results/eval/ppo_paper_model_obstacles0
-	$(EVAL) --checkpoint $(PAPER)/policy.pt --obstacles 2 --out results/eval/ppo_paper_model_obstacles2
+	$(EVAL) --checkpoint $(PAPER)/policy.pt --out $(PAPER)/eval_obstacles0
+	$(EVAL) --checkpoint $(PAPER)/policy.pt --obstacles 2 --out $(PAPER)/eval_obstacles2
 
 # The paper's two baselines, the same recipe on the sparse reward: plain PPO, and PPO + BC on
 # 300 noisy-expert (DART) demonstrations of the training scenario; then Fig. 5 of the three
-# runs and the baselines' evaluations as `make train`'s.
+# runs and the baselines' evaluations as `make train`'s, into their run folders.
 DEMOS := data/demos/expert.npz
 EXPERT := $(PY) -m mani_dock.expert --action-noise 0.3 --detection-memory
 
@@ -47,9 +49,9 @@ baselines: setup $(DEMOS)
 		--labels "PPO (sparse)" "PPO + BC (sparse)" "PPO + extrinsic rewards (the paper's method)" \
 		--out results/fig5.png > results/fig5.json
 	for run in ppo_sparse ppo_bc; do \
-		$(EVAL) --checkpoint runs/$$run/policy.pt --out results/eval/$${run}_model_obstacles0 && \
+		$(EVAL) --checkpoint runs/$$run/policy.pt --out runs/$$run/eval_obstacles0 && \
 		$(EVAL) --checkpoint runs/$$run/policy.pt --obstacles 2 \
-			--out results/eval/$${run}_model_obstacles2 || exit 1; \
+			--out runs/$$run/eval_obstacles2 || exit 1; \
 	done
 
 # The shipped product: noisy-expert demonstrations with the laser's memory of the last 3 s in

@@ -2,7 +2,8 @@
 episodes completed in each window of 10k environment steps, one line per run, and beside them
 the share of those episodes that docked (a sparse and a shaped score are not on one scale) and
 of the steps that saw the pattern. The JSON also bins the rest of the learning log: crash and
-time-out rates, the extrinsic reward per step, the critic's explained variance, the entropy.
+time-out rates, the extrinsic reward per step, the critic's explained variance, the entropy,
+the start curriculum's level and the periodic evaluations' docking rate.
 
     python -m mani_dock.plot runs/ppo_sparse runs/ppo_bc runs/ppo_paper --out results/fig5.png
 
@@ -35,6 +36,8 @@ LEARNING_TAGS = {
     "extrinsic_reward": "train/extrinsic_reward",
     "explained_variance": "losses/explained_variance",
     "entropy": "losses/entropy",
+    "curriculum_level": "charts/curriculum_level",  # training starts widen with it
+    "eval_docked": "eval/success_once",  # the periodic evaluations, from the full start region
 }
 
 
@@ -138,7 +141,13 @@ def main(args: Args) -> dict:
     fig, (left, middle, right, seen) = plt.subplots(1, 4, figsize=(21, 4))
     for label, c in curves.items():
         left.plot(np.asarray(c["steps"]) / 1000, c["score"], marker=".", label=label)
-        middle.plot(np.asarray(c["docked_steps"]) / 1000, c["docked"], marker=".", label=label)
+        line = middle.plot(np.asarray(c["docked_steps"]) / 1000, c["docked"], marker=".")[0]
+        line.set_label(label)
+        if c.get("eval_docked"):  # the periodic evaluations, the task's full start region
+            steps = np.asarray(c["eval_docked_steps"]) / 1000
+            middle.plot(
+                steps, c["eval_docked"], "x--", color=line.get_color(), label=f"{label}: evaluated"
+            )
         right.plot(np.asarray(c["steps"]) / 1000, c["episode_len"], marker=".", label=label)
         if "detected" in c:  # curves of older plots lack the learning log
             steps = np.asarray(c["detected_steps"]) / 1000

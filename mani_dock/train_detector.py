@@ -15,7 +15,7 @@ import math
 import random
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -29,6 +29,8 @@ from mani_dock.perception.data import PatternDataset, collate, eval_transforms, 
 from mani_dock.perception.metrics import coco_map, predict
 from mani_dock.perception.model import (
     ARCHS,
+    SHIPPED_ANCHOR_SCALES,
+    SHIPPED_INPUT_HW,
     SSD_INPUT_HW,
     build_model,
     check_anchor_scales,
@@ -57,8 +59,8 @@ class Args:
         "fasterrcnn_mobilenet_v3_large_fpn",
         "fasterrcnn_mobilenet_v3_large_320_fpn",
         "ssdlite320_mobilenet_v3_large",
-    ] = "fasterrcnn_mobilenet_v3_large_fpn"
-    """torchvision builder; the paper's is the default"""
+    ] = "ssdlite320_mobilenet_v3_large"
+    """builder: the shipped detector's (the paper's: fasterrcnn_mobilenet_v3_large_fpn)"""
     epochs: int = 40
     batch_size: int = 8
     optimizer: Literal["adamw", "sgd"] = "adamw"
@@ -68,9 +70,10 @@ class Args:
     warmup_iters: int = 300
     min_size: int = 320
     """Faster R-CNN resizes the image's short side to this (our 96 px frames are upscaled)"""
-    input_hw: tuple[int, int] = SSD_INPUT_HW
-    """SSDlite's input size (height width): torchvision's 320 320 upscales our 96 x 128 frames,
-    96 128 runs them at their own size, about 3x faster"""
+    input_hw: tuple[int, int] | None = None
+    """SSDlite's input size (height width); None: the shipped detector's 384 512, the frames'
+    3:4 upscaled 4x (torchvision's is 320 320; 96 128 runs the frames at their own size, about
+    6x cheaper and less accurate)"""
     anchor_sizes: tuple[int, ...] | None = None
     """Faster R-CNN's RPN anchor sizes, 5 rising side lengths in pixels of the resized image
     (every FPN level gets all); None: torchvision's 32 .. 512, larger than most patterns"""
@@ -82,7 +85,8 @@ class Args:
     512, most of them background when an image holds one or two patterns"""
     anchor_scales: tuple[float, ...] | None = None
     """SSDlite's default-box scales, 7 rising fractions of the image (one per feature map and
-    a last upper one); None: torchvision's 0.2 .. 0.95, too large for far-away patterns"""
+    a last upper one); None: the shipped detector's 0.06 0.2 0.35 .. 1.0 (torchvision's 0.2 ..
+    0.95 are too large for far-away patterns)"""
     init_from: Path | None = None
     """start from this detector checkpoint's weights (same arch; every tensor whose shape fits),
     e.g. to fine-tune a shipped model with new anchor scales or input size"""
@@ -128,11 +132,23 @@ def model_kwargs(args: Args) -> dict:
             kwargs["box_batch_size_per_image"] = args.box_batch_size
         return kwargs
     kwargs: dict = {}
-    if tuple(args.input_hw) != SSD_INPUT_HW:
+    if args.input_hw is not None and tuple(args.input_hw) != SSD_INPUT_HW:
         kwargs["input_hw"] = list(args.input_hw)
     if args.anchor_scales is not None:
         kwargs["anchor_scales"] = list(args.anchor_scales)
     return kwargs
+
+
+def with_arch_defaults(args: Args) -> Args:
+    """`args` with SSDlite's unset input size and default-box scales set to the shipped
+    detector's, so a run records (and a resume compares) the values it trained with."""
+    if not args.arch.startswith("ssdlite"):
+        return args
+    return replace(
+        args,
+        input_hw=SHIPPED_INPUT_HW if args.input_hw is None else tuple(args.input_hw),
+        anchor_scales=SHIPPED_ANCHOR_SCALES if args.anchor_scales is None else args.anchor_scales,
+    )
 
 
 def load_init_weights(model: torch.nn.Module, path: Path, arch: str) -> None:
@@ -221,7 +237,7 @@ def main(args: Args) -> dict:
         raise SystemExit("--epochs, --batch-size and --lr must be positive")
     if args.arch not in ARCHS:
         raise SystemExit(f"--arch {args.arch} is not one of {sorted(ARCHS)}")
-    if tuple(args.input_hw) != SSD_INPUT_HW:
+    if args.input_hw is not None:
         try:
             check_input_hw(args.arch, args.input_hw, name="--input-hw")
         except ValueError as exc:
@@ -231,6 +247,7 @@ def main(args: Args) -> dict:
             check_anchor_scales(args.arch, args.anchor_scales, name="--anchor-scales")
         except ValueError as exc:
             raise SystemExit(str(exc)) from None
+    args = with_arch_defaults(args)
     if args.anchor_sizes is not None:
         try:
             check_anchor_sizes(args.arch, args.anchor_sizes, name="--anchor-sizes")

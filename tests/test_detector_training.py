@@ -177,7 +177,7 @@ def test_anchor_scales_and_init_from(tiny_dataset, two_epoch_run, tmp_path, caps
     assert fine.keys() == start.keys()
     assert all(torch.allclose(fine[k], start[k], atol=1e-6) for k in start)
     with pytest.raises(SystemExit, match="anchor_scales"):  # the first option that differs
-        _train(tiny_dataset, out, epochs=1, resume=True, lr=1e-12)
+        _train(tiny_dataset, out, epochs=1, resume=True, lr=1e-12, anchor_scales=(0.1, *scales[1:]))
     with pytest.raises(SystemExit, match="7 values"):
         _train(tiny_dataset, tmp_path / "f", epochs=1, anchor_scales=(0.1, 0.2))
     with pytest.raises(SystemExit, match="rise"):
@@ -188,7 +188,7 @@ def test_anchor_scales_and_init_from(tiny_dataset, two_epoch_run, tmp_path, caps
             tmp_path / "h",
             epochs=1,
             arch="fasterrcnn_mobilenet_v3_large_320_fpn",
-            input_hw=(320, 320),
+            input_hw=None,
             init_from=two_epoch_run / "best.pt",
         )
     with pytest.raises(SystemExit, match="pick one"):
@@ -197,7 +197,7 @@ def test_anchor_scales_and_init_from(tiny_dataset, two_epoch_run, tmp_path, caps
 
 
 def test_faster_rcnn_anchor_sizes_and_proposals(tiny_dataset, tmp_path):
-    frcnn = dict(arch="fasterrcnn_mobilenet_v3_large_fpn", input_hw=(320, 320), min_size=96)
+    frcnn = dict(arch="fasterrcnn_mobilenet_v3_large_fpn", input_hw=None, min_size=96)
     sizes = (8, 16, 32, 64, 128)
     out = tmp_path / "frcnn"
     _train(

@@ -24,6 +24,8 @@ def test_plot_reads_runs(tmp_path, capsys):
             writer.add_scalar("train/episode_len", 100.0, step)
             writer.add_scalar("train/success_once", float(score > 0 and step >= 10_000), step)
             writer.add_scalar("train/detected", float(step >= 20_000), step)
+            if step % 12_500 == 0 and name == "shaped":
+                writer.add_scalar("eval/success_once", step / 25_000, step)  # every 5th
         writer.close()
     out = tmp_path / "fig5.png"
     main(Args(runs=[tmp_path / "ppo", tmp_path / "shaped"], out=out))
@@ -32,6 +34,8 @@ def test_plot_reads_runs(tmp_path, capsys):
     assert curves["shaped"]["docked"] == [0.0, 1.0, 1.0] and curves["ppo"]["docked"] == [0.0] * 3
     assert curves["ppo"]["detected"] == [0.0, 0.0, 1.0]
     assert curves["ppo"]["entropy"] == [] and curves["ppo"]["entropy_steps"] == []
+    assert curves["shaped"]["eval_docked"] == [0.0, 0.5, 1.0] and curves["ppo"]["eval_docked"] == []
+    assert curves["shaped"]["eval_docked_steps"] == [10_000, 20_000, 30_000]
     assert out.stat().st_size > 0
     with pytest.raises(SystemExit, match="no TensorBoard"):
         main(Args(runs=[tmp_path / "missing"], out=out))

@@ -21,6 +21,8 @@ from mani_dock.task.detection import CameraFrame, Detections
 
 CHECKPOINT_FORMAT = "mani_dock.detector/1"
 SSD_INPUT_HW = (320, 320)  # what ssdlite320_mobilenet_v3_large resizes every image to
+SHIPPED_INPUT_HW = (384, 512)  # models/detector.pt's: the frames' 3:4, upscaled 4x
+SHIPPED_ANCHOR_SCALES = (0.06, 0.2, 0.35, 0.5, 0.65, 0.8, 1.0)  # torchvision's, finest lowered
 SSD_LEVELS = 6  # SSDlite's feature maps, each with its own default-box scale
 SSD_ASPECT_RATIOS = [[2, 3]] * SSD_LEVELS  # torchvision's, which its head is sized for
 RPN_SIZES = 5  # torchvision's MobileNet Faster R-CNNs: 5 anchor sizes x 3 ratios on every level
