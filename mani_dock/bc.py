@@ -34,6 +34,7 @@ from mani_dock.learning.obs_spec import ObsSpec
 from mani_dock.learning.policies import network_options, policy_payload
 from mani_dock.runs import (
     arg_strings,
+    check_resumed_options,
     check_run_folder,
     pick_device,
     save_atomic,
@@ -63,6 +64,10 @@ class Args:
     resume: bool = False
     device: str = "auto"
 
+
+# what a resumed run may change (more epochs, where it runs); every other option is the run's
+# and is refused on --resume if it differs
+RESUMABLE_ARGS = ("resume", "epochs", "device", "runs_dir", "exp_name")
 
 MIN_STD = 0.1  # of half the action range: PPO fine-tuning needs some exploration left
 
@@ -149,12 +154,8 @@ def main(args: Args) -> dict:
     start_epoch = 0
     if args.resume:
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
-        now = arg_strings(args)
         older = {"near_range_m": "0.0", "near_weight": "0.0"}  # runs from before the options
-        for key in ("demos", "near_range_m", "near_weight"):
-            was = state["args"].get(key, older.get(key))
-            if was != now[key]:
-                raise SystemExit(f"--resume: this run was trained with {key}={was}")
+        check_resumed_options(state["args"], arg_strings(args), RESUMABLE_ARGS, older)
         agent.load_state_dict(state["agent"])
         optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["torch_rng"])

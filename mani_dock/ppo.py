@@ -51,6 +51,7 @@ from mani_dock.learning.policies import (
 )
 from mani_dock.runs import (
     arg_strings,
+    check_resumed_options,
     check_run_folder,
     pick_device,
     save_atomic,
@@ -255,12 +256,8 @@ def main(args: Args) -> dict:
     state = None
     if args.resume:  # check the run before starting any env
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
-        now, defaults = arg_strings(args), arg_strings(Args())
-        for key in [k for k in now if k not in RESUMABLE_ARGS]:
-            # a key older runs lack was at its default then
-            saved = state["args"].get(key, defaults[key])
-            if saved != now[key]:
-                raise SystemExit(f"--resume: this run was made with {key}={saved}, not {now[key]}")
+        # a key older runs lack was at its default then
+        check_resumed_options(state["args"], arg_strings(args), RESUMABLE_ARGS, arg_strings(Args()))
     control_mode = resolve_control_mode(args.control_mode, args.discrete, args.env_id)
     # this run's observations and actions; the shapes come from the env once it is made
     wanted = ObsSpec(control_mode, args.discrete, args.detection_memory, args.laser_memory)

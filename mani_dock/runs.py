@@ -8,7 +8,7 @@ import hashlib
 import json
 import os
 import random
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -55,6 +55,20 @@ def arg_strings(args: Any) -> dict[str, str]:
         return str(value)
 
     return {k: as_string(v) for k, v in asdict(args).items()}
+
+
+def check_resumed_options(
+    saved: dict[str, str], now: dict[str, str], resumable: Collection[str], older: dict[str, str]
+) -> None:
+    """Refuse to resume a run with other run-defining options (every option not in
+    `resumable`), naming the first that differs, before any work starts; `older[key]` is what a
+    run saved before option `key` existed had."""
+    for key, value in now.items():
+        if key in resumable:
+            continue
+        was = saved.get(key, older.get(key))
+        if was != value:
+            raise SystemExit(f"--resume: this run was made with {key}={was}, not {value}")
 
 
 def start_run_folder(run: Path, args: Any) -> None:

@@ -41,6 +41,7 @@ from mani_dock.perception.model import (
 )
 from mani_dock.runs import (
     arg_strings,
+    check_resumed_options,
     check_run_folder,
     pick_device,
     save_atomic,
@@ -278,14 +279,9 @@ def main(args: Args) -> dict:
     state = None
     if args.resume:
         state = torch.load(last, map_location="cpu", weights_only=True)
-        saved = state["args"]
-        now = arg_strings(args)
-        # runs from before these options had torchvision's own
-        older = {"input_hw": str(SSD_INPUT_HW)}
-        for key in [k for k in now if k not in RESUMABLE_ARGS]:
-            was = saved.get(key, older.get(key, arg_strings(Args(args.data, args.out))[key]))
-            if was != now[key]:
-                raise SystemExit(f"--resume: {key} was {was!r} in this run, now {now[key]!r}")
+        # runs from before these options had torchvision's input size, the others the defaults
+        older = arg_strings(Args(args.data, args.out)) | {"input_hw": str(SSD_INPUT_HW)}
+        check_resumed_options(state["args"], arg_strings(args), RESUMABLE_ARGS, older)
         weights, weights_path = None, None  # the checkpoint has every weight
         print(f"resuming {args.out} at epoch {state['epoch']}", flush=True)
     else:

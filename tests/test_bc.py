@@ -71,6 +71,8 @@ def test_bc_fits_the_demos_resumes_and_seeds_ppo(tmp_path, dart_demos, capsys, p
         main(Args(**args))
     with pytest.raises(SystemExit, match="near_weight=1.0"):
         main(Args(**{**args, "near_weight": 2.0}, resume=True))
+    with pytest.raises(SystemExit, match="learning_rate=0.0003, not 50.0"):  # refused, not ignored
+        main(Args(**{**args, "learning_rate": 50.0}, resume=True))
     main(Args(**{**args, "epochs": 4}, resume=True))
     assert torch.load(tmp_path / "bc" / "ckpt.pt", weights_only=True)["epoch"] == 4
 

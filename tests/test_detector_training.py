@@ -102,7 +102,7 @@ def test_refusals(tiny_dataset, two_epoch_run, tmp_path):
     with pytest.raises(SystemExit, match="input_hw"):
         _train(tiny_dataset, two_epoch_run, epochs=2, input_hw=(320, 320), resume=True)
     for changed in (dict(optimizer="sgd"), dict(lr=50.0)):  # refused, not ignored
-        with pytest.raises(SystemExit, match=f"--resume: {next(iter(changed))} was"):
+        with pytest.raises(SystemExit, match=f"made with {next(iter(changed))}="):
             _train(tiny_dataset, two_epoch_run, epochs=2, resume=True, **changed)
     with pytest.raises(SystemExit, match="--input-hw is SSDlite's"):
         _train(tiny_dataset, tmp_path / "e", epochs=1, arch="fasterrcnn_mobilenet_v3_large_320_fpn")
