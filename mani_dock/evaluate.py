@@ -1,7 +1,7 @@
 """The paper's evaluation (section 3.3): N docking tasks of 100 s each, recording where the robot
 started relative to the station, how long it took and whether it docked.
 
-    python -m mani_dock.evaluate --checkpoint models/ppo_paper.pt --episodes 3000 --obstacles 2
+    python -m mani_dock.evaluate --checkpoint runs/ppo_paper/policy.pt --episodes 3000 --obstacles 2
     python -m mani_dock.evaluate --policy align-and-drive --detector classical --episodes 200
     python -m mani_dock.evaluate --policy expert --episodes 200
     python -m mani_dock.evaluate --checkpoint models/bc_sd.pt --episodes 3000 --workers 2
@@ -52,7 +52,7 @@ class Args:
     """ppo: a trained policy (--checkpoint); expert: the privileged planner; align-and-drive:
     the classical detector-driven controller"""
     checkpoint: Path | None = None
-    """policy file: models/ppo_paper.pt, runs/NAME/policy.pt or runs/NAME/ckpt.pt"""
+    """policy file: models/ppo_shield.pt, runs/NAME/policy.pt or runs/NAME/ckpt.pt"""
     episodes: int = 100
     """docking tasks (the paper ran 3000 per scenario)"""
     obstacles: int = 0

@@ -1,7 +1,7 @@
 """PPO for MobileDock-v1 with the paper's shaped reward (or the sparse one), CleanRL style.
 
     python -m mani_dock.ppo                       # the paper's method: shaped reward, random
-                                                  # weights, start curriculum (models/ppo_paper.pt)
+                                                  # weights, start curriculum (runs/ppo_paper)
     python -m mani_dock.ppo --reward sparse --exp-name ppo_sparse    # plain PPO, the baseline
     python -m mani_dock.ppo --reward sparse --bc-demos D.npz --bc-coef 0.5 --exp-name ppo_bc
                                                   # PPO + BC, the paper's other baseline

@@ -47,7 +47,7 @@ def saved_near_range(args: dict) -> float:
 
 
 def load_policy_file(path: Path, device: torch.device | str = "cpu") -> dict:
-    """A policy file (`policy.pt`, `models/ppo_paper.pt`) or a PPO run's `ckpt.pt`."""
+    """A policy file (`policy.pt`, `models/ppo_shield.pt`) or a PPO run's `ckpt.pt`."""
     path = Path(path)
     if not path.is_file():
         raise SystemExit(f"policy checkpoint {path} does not exist")
