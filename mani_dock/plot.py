@@ -141,8 +141,7 @@ def main(args: Args) -> dict:
     fig, (left, middle, right, seen) = plt.subplots(1, 4, figsize=(21, 4))
     for label, c in curves.items():
         left.plot(np.asarray(c["steps"]) / 1000, c["score"], marker=".", label=label)
-        line = middle.plot(np.asarray(c["docked_steps"]) / 1000, c["docked"], marker=".")[0]
-        line.set_label(label)
+        (line,) = middle.plot(np.asarray(c["docked_steps"]) / 1000, c["docked"], ".-", label=label)
         if c.get("eval_docked"):  # the periodic evaluations, the task's full start region
             steps = np.asarray(c["eval_docked_steps"]) / 1000
             middle.plot(

@@ -21,10 +21,10 @@ import torch
 import tyro
 
 from mani_dock.perception.data import PatternDataset, collate, eval_transforms, train_transforms
-from mani_dock.perception.model import build_model
+from mani_dock.perception.model import SHIPPED_ANCHOR_SCALES, build_model
 from mani_dock.perception.onnx_export import export_onnx, onnx_ms_per_image
 
-SMALL_BOXES = [0.06, 0.2, 0.35, 0.5, 0.65, 0.8, 1.0]  # the shipped models' --anchor-scales
+SMALL_BOXES = list(SHIPPED_ANCHOR_SCALES)  # the shipped models' --anchor-scales
 CONFIGS = {  # label: (arch, model kwargs)
     "ssdlite320_mobilenet_v3_large": ("ssdlite320_mobilenet_v3_large", {}),
     "ssdlite320_mobilenet_v3_large@96x128": (
