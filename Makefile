@@ -8,7 +8,7 @@ setup:
 
 test: setup
 	$(PY) -m ruff check mani_dock tests scripts
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=15
 
 test-all: setup
 	$(PY) -m pytest -q -m ""

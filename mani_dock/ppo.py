@@ -73,6 +73,10 @@ class Args:
     reward: Literal["shaped", "sparse"] = "shaped"
     """shaped: the paper's extrinsic reward + 1 on docking; sparse: + 1 on docking only"""
     obstacles: int = 0
+    """obstacles in a row before the station in the training tasks of --obstacle-envs of the
+    envs; with the curriculum they come in once its starts reach the task's full region"""
+    obstacle_envs: int | None = None
+    """how many of the envs place the obstacles (None: all); the others train obstacle-free"""
     detector: str = "oracle"
     """who finds the pattern for the reward and the observation"""
     discrete: bool = False
@@ -149,6 +153,7 @@ class Args:
 # MobileDock-v1's own options, with their off values: another --env-id refuses them changed
 DOCK_ONLY_ARGS = dict(
     obstacles=0,
+    obstacle_envs=None,
     detector="oracle",
     discrete=False,
     detection_memory=False,
@@ -173,6 +178,13 @@ RESUMABLE_ARGS = (
     "runs_dir",
     "exp_name",
 )
+
+
+def n_obstacle_envs(args: Args) -> int:
+    """How many of the training envs place `args.obstacles` (the first ones)."""
+    if not args.obstacles:
+        return 0
+    return args.num_envs if args.obstacle_envs is None else args.obstacle_envs
 
 
 def bc_strength(coef: float, anneal_steps: int, global_step: int) -> float:
@@ -226,10 +238,9 @@ def main(args: Args) -> dict:
         )
     if args.ent_coef < 0 or args.vf_coef < 0 or args.update_epochs < 1:
         raise SystemExit("--ent-coef and --vf-coef must be >= 0 and --update-epochs >= 1")
-    if args.curriculum and args.obstacles:
+    if args.obstacle_envs is not None and not 0 <= args.obstacle_envs <= args.num_envs:
         raise SystemExit(
-            "the start curriculum begins 0.3-0.5 m out, too near for a row of obstacles: "
-            "--obstacles needs --no-curriculum"
+            f"--obstacle-envs must be in [0, --num-envs {args.num_envs}], got {args.obstacle_envs}"
         )
     if args.bc_coef < 0:
         raise SystemExit(f"--bc-coef must be >= 0, got {args.bc_coef}")
@@ -358,8 +369,21 @@ def main(args: Args) -> dict:
     else:
         start_run_folder(run, args)
     writer = SummaryWriter(str(run), purge_step=global_step)
-    if curriculum is not None:
-        envs.set_start_ranges(**curriculum.ranges())
+    obstacle_envs = n_obstacle_envs(args)
+
+    def place_obstacles() -> None:
+        # where and whether obstacles stand, in the order the env's checks allow: a row
+        # needs the full region's starts
+        full = curriculum is None or curriculum.level == curriculum.levels
+        enabled = [i < obstacle_envs and full for i in range(args.num_envs)]
+        if args.obstacles and not full:
+            envs.set_obstacles_enabled(enabled)
+        if curriculum is not None:
+            envs.set_start_ranges(**curriculum.ranges())
+        if args.obstacles and full:
+            envs.set_obstacles_enabled(enabled)
+
+    place_obstacles()
 
     n, t_len = args.num_envs, args.num_steps
     # what the robot saw each step, whatever the reward: the paper's phases (the pattern kept in
@@ -418,7 +442,7 @@ def main(args: Args) -> dict:
                 timed_out = not (ep.get("success_once") or ep.get("fail_once"))
                 writer.add_scalar("train/timed_out", float(timed_out), global_step)
                 if curriculum is not None and curriculum.record(ep["success_once"] > 0):
-                    envs.set_start_ranges(**curriculum.ranges())
+                    place_obstacles()
             global_step += n
         t_update = time.perf_counter()
         with torch.no_grad():

@@ -166,6 +166,32 @@ def test_obstacles_that_cannot_fit_are_refused():
     env.close()
 
 
+def test_held_back_obstacles_wait_under_the_floor_until_the_starts_leave_room_for_them():
+    env = gym.make(
+        "MobileDock-v1", obs_mode="state", obstacles=2, detector="none", reward_mode="sparse"
+    )
+    u = env.unwrapped
+    with pytest.raises(ValueError, match="cannot fit"):  # held back first, then nearer starts
+        u.set_start_ranges((0.3, 0.5), (-5, 5), (-5, 5))
+    u.obstacles_enabled = False
+    u.set_start_ranges((0.3, 0.5), (-5, 5), (-5, 5))
+    _, info = env.reset(seed=0)
+    assert int(info["obstacles_placed"][0]) == 0
+    assert all(float(o.pose.p[0, 2]) < -1.0 for o in u.obstacles)
+    assert float(torch.linalg.norm(u.docked_base_xy - u.agent.base_pose_2d[0, :2])) <= 0.5 + 1e-4
+    with pytest.raises(ValueError, match="cannot fit"):
+        u.obstacles_enabled = True
+    with pytest.raises(ValueError, match="1 of them"):
+        u.obstacles_enabled = [True, False]
+    assert not u.obstacles_enabled.any()  # a refused setting leaves the env as it was
+    u.set_start_ranges((1.0, 4.0), (-45, 45), (-60, 60))
+    u.obstacles_enabled = True
+    _, info = env.reset(seed=0)
+    assert int(info["obstacles_placed"][0]) == 2
+    assert all(abs(float(o.pose.p[0, 2])) < 1e-3 for o in u.obstacles)
+    env.close()
+
+
 def test_state_dict_round_trip(state_env):
     u = state_env.unwrapped
     state_env.reset(seed=3)

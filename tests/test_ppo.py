@@ -10,10 +10,13 @@ from mani_dock.ppo import main
 
 
 def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
+    # one of the two envs holds its obstacles back until the curriculum's last level
+    clutter = dict(obstacles=2, obstacle_envs=1)
     threads = torch.get_num_threads()
-    main(ppo_args(tmp_path))
+    main(ppo_args(tmp_path, **clutter))
     assert torch.get_num_threads() == threads  # the workers' one thread stays in the workers
-    state = torch.load(tmp_path / "tiny" / "ckpt.pt", weights_only=True)
+    ckpt = tmp_path / "tiny" / "ckpt.pt"
+    state = torch.load(ckpt, weights_only=True)
     assert state["iteration"] == 2 and state["global_step"] == 32
     assert state["curriculum"]["level"] == 0  # the start curriculum travels with the run
     assert json.loads((tmp_path / "tiny" / "args.json").read_text())["reward"] == "shaped"
@@ -21,16 +24,21 @@ def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
     assert any("success_once" in x for x in lines)  # an evaluation ran
     assert (tmp_path / "tiny" / "policy_32.pt").exists()  # and its weights were kept
     with pytest.raises(SystemExit, match="--resume"):
-        main(ppo_args(tmp_path))
-    main(ppo_args(tmp_path, total_timesteps=48, resume=True, eval_every=0))
-    state = torch.load(tmp_path / "tiny" / "ckpt.pt", weights_only=True)
+        main(ppo_args(tmp_path, **clutter))
+    main(ppo_args(tmp_path, total_timesteps=48, resume=True, eval_every=0, **clutter))
+    state = torch.load(ckpt, weights_only=True)
     assert state["iteration"] == 3 and state["global_step"] == 48
     with pytest.raises(SystemExit, match="reward"):
-        main(ppo_args(tmp_path, total_timesteps=64, resume=True, reward="sparse"))
-    for changed in (dict(learning_rate=0.01), dict(gamma=0.5), dict(seed=99)):
+        main(ppo_args(tmp_path, total_timesteps=64, resume=True, reward="sparse", **clutter))
+    for changed in (dict(learning_rate=0.01), dict(gamma=0.5), dict(seed=99), dict(obstacles=0)):
         with pytest.raises(SystemExit, match=f"made with {next(iter(changed))}="):
-            main(ppo_args(tmp_path, total_timesteps=64, resume=True, **changed))
-    assert torch.load(tmp_path / "tiny" / "ckpt.pt", weights_only=True)["global_step"] == 48
+            main(ppo_args(tmp_path, total_timesteps=64, resume=True, **{**clutter, **changed}))
+    assert torch.load(ckpt, weights_only=True)["global_step"] == 48
+    # at the last level the full region's starts come first, then the obstacles
+    state["curriculum"]["level"] = 10
+    torch.save(state, ckpt)
+    main(ppo_args(tmp_path, total_timesteps=64, resume=True, eval_every=0, **clutter))
+    assert torch.load(ckpt, weights_only=True)["curriculum"]["level"] == 10
 
 
 def test_ppo_trains_on_another_maniskill_env(tmp_path, ppo_args):
@@ -49,8 +57,8 @@ def test_ppo_rejects_bad_options(tmp_path, ppo_args):
         main(ppo_args(tmp_path, num_steps=7, num_minibatches=4))
     with pytest.raises(SystemExit, match="does not exist"):
         main(ppo_args(tmp_path, exp_name="none", resume=True))
-    with pytest.raises(SystemExit, match="--no-curriculum"):
-        main(ppo_args(tmp_path, obstacles=2))
+    with pytest.raises(SystemExit, match="--obstacle-envs must be in"):
+        main(ppo_args(tmp_path, obstacles=2, obstacle_envs=3))
     with pytest.raises(SystemExit, match="less than one iteration"):
         main(ppo_args(tmp_path, total_timesteps=4))
     with pytest.raises(SystemExit, match="--learning-rate must be > 0"):

@@ -274,5 +274,12 @@ class DockVectorEnv:
         else:
             self.env.call("set_start_ranges", **ranges)
 
+    def set_obstacles_enabled(self, enabled: list[bool]) -> None:
+        """MobileDock-v1.obstacles_enabled, one per env; it applies from their next reset."""
+        if self.gpu:
+            self.env.unwrapped.obstacles_enabled = torch.as_tensor(enabled)
+        else:
+            self.env.set_attr("obstacles_enabled", list(enabled))
+
     def close(self):
         self.env.close()

@@ -101,7 +101,8 @@ class MobileDockEnv(BaseEnv):
       pattern is sometimes off-centre or out of view), head tilt 0.1-0.4 rad; `obstacles`
       placed in every task, in a row between the start and the station, each within 0.2 m of
       the straight line and clear of the final 1 m lane (starts are drawn far enough out for
-      the row: with 2 obstacles, about 3-4 m); furniture placed clear of the start, the
+      the row: with 2 obstacles, about 3-4 m; `obstacles_enabled` holds them back, under the
+      floor, per sub-scene, for a training curriculum); furniture placed clear of the start, the
       station and a corridor 1.1 m either side of the line, so a way round them stays free
 
     **Success Conditions:**
@@ -197,6 +198,7 @@ class MobileDockEnv(BaseEnv):
         if int(furniture) != furniture or furniture < 0:
             raise ValueError(f"furniture must be a non-negative integer, got {furniture!r}")
         self.num_obstacles = int(obstacles)
+        self._obstacles_enabled = torch.ones(1, dtype=torch.bool)  # one for all, or (N,)
         self.num_furniture = int(furniture)
         self.start_tilt = _check_range("start_tilt", start_tilt, *Giraff.tilt_limits)
         _check_finite(
@@ -285,16 +287,38 @@ class MobileDockEnv(BaseEnv):
                 f"room_depth min {self.room.depth[0]} leaves no room for start_distance max "
                 f"{distance[1]}: keep room_depth min >= start_distance max + 1"
             )
-        need = self.obstacle_row_length(torch.full((1, self.num_obstacles), OBSTACLE_MAX_RADIUS))
-        if need.item() > distance[1]:
-            raise ValueError(
-                f"obstacles={self.num_obstacles} cannot fit between start and station: the "
-                f"row needs starts up to {need.item():.2f} m out, start_distance max is "
-                f"{distance[1]}"
-            )
+        if self._obstacles_enabled.any():
+            self._check_row_fits(distance[1])
         self.start_distance = distance
         self.start_bearing = tuple(math.radians(v) for v in bearing)
         self.start_heading = tuple(math.radians(v) for v in heading)
+
+    def _check_row_fits(self, max_distance: float) -> None:
+        need = self.obstacle_row_length(torch.full((1, self.num_obstacles), OBSTACLE_MAX_RADIUS))
+        if need.item() > max_distance:
+            raise ValueError(
+                f"obstacles={self.num_obstacles} cannot fit between start and station: the "
+                f"row needs starts up to {need.item():.2f} m out, start_distance max is "
+                f"{max_distance}"
+            )
+
+    @property
+    def obstacles_enabled(self) -> torch.Tensor:
+        """(N,) bool: whether each sub-scene places its `obstacles` from its next reset (True
+        unless set; a training curriculum holds them back while its starts are too near for
+        the row). Set a bool for all or one per sub-scene."""
+        return self._obstacles_enabled.expand(self.num_envs).clone()
+
+    @obstacles_enabled.setter
+    def obstacles_enabled(self, value) -> None:
+        enabled = torch.as_tensor(value, dtype=torch.bool).cpu().flatten()
+        if len(enabled) not in (1, self.num_envs):
+            raise ValueError(
+                f"obstacles_enabled takes a bool or {self.num_envs} of them, got {len(enabled)}"
+            )
+        if enabled.any():
+            self._check_row_fits(self.start_distance[1])
+        self._obstacles_enabled = enabled
 
     def _row_gaps(self) -> dict[str, float]:
         """The obstacle row's gaps (`geometry.obstacle_row_length`): clear of the start's and
@@ -428,8 +452,9 @@ class MobileDockEnv(BaseEnv):
             b = len(env_idx)
             room_min, room_max = self.room_min[env_idx], self.room_max[env_idx]
             r = Giraff.base_radius
+            placing = self._obstacles_enabled.to(self.device).expand(self.num_envs)[env_idx]
             radii = self.obstacle_radius[env_idx]
-            need = self.obstacle_row_length(radii)
+            need = torch.where(placing, self.obstacle_row_length(radii), 0.0)
             start_xy, start_yaw = self._sample_starts(room_min, room_max, need)
             lo, hi = self.start_tilt
             tilt = lo + (hi - lo) * torch.rand(b)
@@ -459,10 +484,10 @@ class MobileDockEnv(BaseEnv):
                 for k, obstacle in enumerate(self.obstacles):
                     xy = start_xy + along[:, k : k + 1] * unit + side[:, k : k + 1] * normal
                     yaw = torch.rand(b) * 2 * math.pi
-                    self._place(obstacle, xy, yaw, torch.ones(b, dtype=torch.bool))
+                    self._place(obstacle, xy, yaw, placing)
                     keep_xy.append(xy)
-                    keep_r.append(radii[:, k])
-            self.obstacles_placed[env_idx] = self.num_obstacles
+                    keep_r.append(torch.where(placing, radii[:, k], -1.0))
+            self.obstacles_placed[env_idx] = self.num_obstacles * placing.int()
             for k, piece in enumerate(self.furniture):
                 radius = self.furniture_radius[env_idx, k]
                 xy, yaw = self._furniture_candidates(room_min, room_max, radius, 32)
