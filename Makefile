@@ -21,8 +21,8 @@ lint: setup
 # addition), 358k env steps (`python -m mani_dock.ppo`'s defaults: runs/ppo_paper, ~2 h on 2
 # cores); then the paper's evaluation of the policy alone on 500 tasks per scenario with the
 # shipped detector in the loop, into the run folder. A rerun after a kill resumes the run and
-# its evaluations. Once its policy meets the targets it ships as models/ppo_paper.pt, with
-# its evaluations in results/eval (docs/results.md lists their commands).
+# its evaluations. Its policy ships as models/ppo_paper.pt, with its evaluations in
+# results/eval (docs/results.md lists their commands).
 PAPER := runs/ppo_paper
 EVAL := $(PY) -m mani_dock.evaluate --episodes 500 --seed 100000 --detector model --workers 2
 
