@@ -287,7 +287,7 @@ class MobileDockEnv(BaseEnv):
                 f"room_depth min {self.room.depth[0]} leaves no room for start_distance max "
                 f"{distance[1]}: keep room_depth min >= start_distance max + 1"
             )
-        if self._obstacles_enabled.any():
+        if self.num_obstacles and self._obstacles_enabled.any():
             self._check_row_fits(distance[1])
         self.start_distance = distance
         self.start_bearing = tuple(math.radians(v) for v in bearing)
@@ -316,7 +316,7 @@ class MobileDockEnv(BaseEnv):
             raise ValueError(
                 f"obstacles_enabled takes a bool or {self.num_envs} of them, got {len(enabled)}"
             )
-        if enabled.any():
+        if self.num_obstacles and enabled.any():
             self._check_row_fits(self.start_distance[1])
         self._obstacles_enabled = enabled
 
