@@ -441,6 +441,9 @@ def main(args: Args) -> dict:
                         writer.add_scalar(f"train/{key}", ep[key], global_step)
                 timed_out = not (ep.get("success_once") or ep.get("fail_once"))
                 writer.add_scalar("train/timed_out", float(timed_out), global_step)
+                if ep.get("obstacles_placed"):  # the cluttered envs' episodes, apart
+                    for key in ("success_once", "fail_once"):
+                        writer.add_scalar(f"train_obstacles/{key}", ep[key], global_step)
                 if curriculum is not None and curriculum.record(ep["success_once"] > 0):
                     place_obstacles()
             global_step += n

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from mani_dock.ppo import main
 
@@ -37,8 +38,10 @@ def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
     # at the last level the full region's starts come first, then the obstacles
     state["curriculum"]["level"] = 10
     torch.save(state, ckpt)
-    main(ppo_args(tmp_path, total_timesteps=64, resume=True, eval_every=0, **clutter))
+    main(ppo_args(tmp_path, total_timesteps=96, resume=True, eval_every=0, **clutter))
     assert torch.load(ckpt, weights_only=True)["curriculum"]["level"] == 10
+    logged = EventAccumulator(str(tmp_path / "tiny")).Reload().Tags()["scalars"]
+    assert "train_obstacles/success_once" in logged  # the cluttered env placed its obstacles
 
 
 def test_ppo_trains_on_another_maniskill_env(tmp_path, ppo_args):

@@ -244,14 +244,18 @@ class DockVectorEnv:
         return out
 
     def _finished(self, info) -> list[dict]:
-        """Metrics of the episodes that ended this step: return, length, success, fail."""
+        """Metrics of the episodes that ended this step: return, length, success, fail, and
+        on MobileDock-v1 the obstacles it placed."""
         done = []
         if self.gpu:
             if "final_info" in info:
                 mask = info["_final_info"]
                 ep = info["final_info"]["episode"]
+                placed = info["final_info"].get("obstacles_placed")
                 for i in torch.nonzero(mask).flatten().tolist():
                     done.append({k: float(v[i]) for k, v in ep.items()})
+                    if placed is not None:
+                        done[-1]["obstacles_placed"] = float(placed[i])
             return done
         final = info.get("final_info", {})
         if "episode" in final:
@@ -259,6 +263,8 @@ class DockVectorEnv:
                 done.append(
                     {k: float(v[i]) for k, v in final["episode"].items() if not k.startswith("_")}
                 )
+                if "obstacles_placed" in final:
+                    done[-1]["obstacles_placed"] = float(final["obstacles_placed"][i])
         return done
 
     def task_attr(self, name: str):
