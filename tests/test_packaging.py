@@ -18,7 +18,9 @@ def test_wheel_carries_the_robot_and_the_shipped_models(tmp_path):
     (wheel,) = tmp_path.glob("mani_dock-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     assert "mani_dock/assets/robots/giraff/giraff.urdf" in names
-    assert {f"mani_dock/models/{m}.pt" for m in ("detector", "ppo_shield", "bc_sd")} <= set(names)
+    assert {
+        f"mani_dock/models/{m}.pt" for m in ("detector", "ppo_paper", "ppo_shield", "bc_sd")
+    } <= set(names)
     # installed alone, away from the checkout, the wheel builds detector="model" from its copy
     target = tmp_path / "site"
     install = [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target)]
