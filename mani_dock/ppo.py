@@ -180,13 +180,6 @@ RESUMABLE_ARGS = (
 )
 
 
-def n_obstacle_envs(args: Args) -> int:
-    """How many of the training envs place `args.obstacles` (the first ones)."""
-    if not args.obstacles:
-        return 0
-    return args.num_envs if args.obstacle_envs is None else args.obstacle_envs
-
-
 def bc_strength(coef: float, anneal_steps: int, global_step: int) -> float:
     """The BC loss weight after `global_step` env steps: `coef`, falling linearly to 0 at
     `anneal_steps` (0: constant), as ML-Agents' behavioral_cloning strength and steps."""
@@ -238,6 +231,8 @@ def main(args: Args) -> dict:
         )
     if args.ent_coef < 0 or args.vf_coef < 0 or args.update_epochs < 1:
         raise SystemExit("--ent-coef and --vf-coef must be >= 0 and --update-epochs >= 1")
+    if args.obstacle_envs is not None and not args.obstacles:
+        raise SystemExit("--obstacle-envs says which envs place --obstacles: it needs --obstacles")
     if args.obstacle_envs is not None and not 0 <= args.obstacle_envs <= args.num_envs:
         raise SystemExit(
             f"--obstacle-envs must be in [0, --num-envs {args.num_envs}], got {args.obstacle_envs}"
@@ -369,7 +364,7 @@ def main(args: Args) -> dict:
     else:
         start_run_folder(run, args)
     writer = SummaryWriter(str(run), purge_step=global_step)
-    obstacle_envs = n_obstacle_envs(args)
+    obstacle_envs = args.num_envs if args.obstacle_envs is None else args.obstacle_envs
 
     def place_obstacles() -> None:
         # where and whether obstacles stand, in the order the env's checks allow: a row

@@ -31,7 +31,7 @@ def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
     assert state["iteration"] == 3 and state["global_step"] == 48
     with pytest.raises(SystemExit, match="reward"):
         main(ppo_args(tmp_path, total_timesteps=64, resume=True, reward="sparse", **clutter))
-    for changed in (dict(learning_rate=0.01), dict(gamma=0.5), dict(seed=99), dict(obstacles=0)):
+    for changed in (dict(learning_rate=0.01), dict(gamma=0.5), dict(seed=99), dict(obstacles=1)):
         with pytest.raises(SystemExit, match=f"made with {next(iter(changed))}="):
             main(ppo_args(tmp_path, total_timesteps=64, resume=True, **{**clutter, **changed}))
     assert torch.load(ckpt, weights_only=True)["global_step"] == 48
@@ -62,6 +62,8 @@ def test_ppo_rejects_bad_options(tmp_path, ppo_args):
         main(ppo_args(tmp_path, exp_name="none", resume=True))
     with pytest.raises(SystemExit, match="--obstacle-envs must be in"):
         main(ppo_args(tmp_path, obstacles=2, obstacle_envs=3))
+    with pytest.raises(SystemExit, match="it needs --obstacles"):
+        main(ppo_args(tmp_path, obstacle_envs=1))
     with pytest.raises(SystemExit, match="less than one iteration"):
         main(ppo_args(tmp_path, total_timesteps=4))
     with pytest.raises(SystemExit, match="--learning-rate must be > 0"):
