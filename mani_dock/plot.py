@@ -38,6 +38,9 @@ LEARNING_TAGS = {
     "entropy": "losses/entropy",
     "curriculum_level": "charts/curriculum_level",  # training starts widen with it
     "eval_docked": "eval/success_once",  # the periodic evaluations, from the full start region
+    # the episodes of the envs that placed obstacles (`ppo --obstacles`), apart
+    "cluttered_docked": "train_obstacles/success_once",
+    "cluttered_crashed": "train_obstacles/fail_once",
 }
 
 
