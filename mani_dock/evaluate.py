@@ -112,16 +112,17 @@ def _check(args: Args) -> Path:
 
 
 def shield_entry(margin_m: float) -> str:
-    """The shield as `config.json` keeps it, e.g. "margin 0.01 m, escape" (the shield with its
-    escape, the only one there is)."""
-    return f"margin {margin_m} m, escape"
+    """The shield as `config.json` keeps it, e.g. "margin 0.01 m, escape, aside for the station"
+    (the shield with its escape, standing aside only for the station's returns: the only one
+    there is; folders of earlier shields do not resume)."""
+    return f"margin {margin_m} m, escape, aside for the station"
 
 
 def parse_shield_entry(entry: str | None) -> tuple[bool, float]:
     """(on, margin m) from a `shield_entry` string; None (no entry): no shield."""
     if entry is None:
         return False, Args.shield_margin
-    match = re.fullmatch(r"margin ([0-9.]+) m, escape", entry)
+    match = re.fullmatch(r"margin ([0-9.]+) m, escape, aside for the station", entry)
     if match is None:
         example = shield_entry(0.01)
         raise ValueError(f"unreadable shield entry {entry!r}: expected e.g. {example!r}")

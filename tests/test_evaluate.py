@@ -176,7 +176,8 @@ def test_a_shielded_evaluation_is_its_own_evaluation(tmp_path):
         out=tmp_path / "s",
     )
     summary = main(Args(**base, shield=True))
-    assert summary["shield"] == "margin 0.01 m, escape" and summary["episodes"] == 1
+    assert summary["episodes"] == 1
+    assert summary["shield"] == "margin 0.01 m, escape, aside for the station"
     with pytest.raises(SystemExit, match="another evaluation"):
         main(Args(**base))
     with pytest.raises(SystemExit, match="another evaluation"):

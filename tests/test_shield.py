@@ -15,6 +15,7 @@ from mani_dock.task.shield import (
     escape_side,
     escape_turn,
     shielded_command,
+    station_in_scan,
 )
 
 
@@ -106,6 +107,33 @@ def test_a_blocked_robot_keeps_turning_one_way_until_it_is_clear():
     assert float(w) == pytest.approx(-0.2) and escaping.tolist() == [1.0]
     w, escaping = escape(escaping, wall + torch.tensor([1.0, 0.0]), -0.2, 0.3, -0.2)
     assert escaping.tolist() == [0.0]
+
+
+def test_the_shield_stands_aside_only_where_the_laser_sees_a_station_that_large():
+    """A pattern filling its docked view is about 0.4 m from the base's centre: a surface there in
+    its bearing agrees; one nearer than the docked board can be, a farther one, or one off to
+    the side does not; a smaller pattern may be farther."""
+
+    def wall_at(distance: float, bearing: float) -> torch.Tensor:
+        across = torch.linspace(-0.2, 0.2, 9)
+        c, s = math.cos(bearing), math.sin(bearing)
+        return torch.stack([distance * c - across * s, distance * s + across * c], 1)[None]
+
+    def agrees(fill, distance, bearing=0.0, pattern_bearing=0.0):
+        points = wall_at(distance, bearing)
+        seen, station = station_in_scan(
+            torch.tensor([fill]), torch.tensor([pattern_bearing]), points, 0.34
+        )
+        if seen:  # the return it names lies on the wall, in the pattern's bearing
+            assert float(torch.linalg.norm(station[0])) == pytest.approx(distance, abs=0.05)
+        return bool(seen[0])
+
+    assert agrees(1.0, 0.45)
+    assert not agrees(1.0, 0.30)  # nearer than the station's board can be: something else
+    assert not agrees(1.0, 1.5)  # nothing near enough for a pattern that large
+    assert agrees(0.3, 1.5)  # a third as large: it may be that far
+    assert agrees(1.0, 0.45, bearing=0.4, pattern_bearing=0.4)
+    assert not agrees(1.0, 0.45, bearing=-0.8, pattern_bearing=0.4)  # a wall, not in its bearing
 
 
 def test_the_memory_keeps_returns_while_near_and_forgets_them_far_away():

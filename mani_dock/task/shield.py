@@ -8,10 +8,12 @@ turning in place (a round base turning in place cannot hit anything).
 It reads only the robot's own sensors: the scans, kept by wheel odometry in a local map while within
 2 m (`ScanMemory`: an obstacle just passed leaves the laser's front half but can still be hit by
 the base's side), and the detected pattern, so a shielded policy stays a policy without
-privileged state. Near the station (the pattern fills `docking_fill` of its docked view or
-more) it stands aside: docking means touching the station, and the final lane is kept free of
-obstacles. Reversing is not checked:
-the laser sees only the front half.
+privileged state. Near the station it stands aside for the station alone: docking means
+touching it, so the returns on it stop counting as obstacles while everything else still does.
+Near means a detection the laser agrees with: the pattern fills `docking_fill` of its docked
+view or more, no more than the station can, and in its bearing the laser sees a surface where
+a pattern that large can be (`station_in_scan`). Reversing is not checked: the laser sees only
+the front half.
 """
 
 from __future__ import annotations
@@ -29,6 +31,13 @@ SPEED_SCALES = (1.0, 0.75, 0.5, 0.25, 0.0)  # fractions of the commanded speed t
 TURN_OFFSETS = (0.0, 0.25, -0.25, 0.5, -0.5, 1.0, -1.0, 1.5, -1.5)  # rad/s added, left first
 ESCAPE_YAW_RATE = 0.6  # rad/s: turning away from a blocked way
 ESCAPE_CLEAR_M = 0.25  # m between the base and the nearest return that ends an escape
+# A detection the shield stands aside for (measured on the shipped detector's real detections
+# of the station while docking, fill 0.3-1.47: its range from the base centre times sqrt(fill)
+# was 0.40-0.81 m; `docs/experiments.md`).
+MAX_DOCKING_FILL = 1.6  # the pattern never looks larger than this many docked views
+PATTERN_REACH_M = 1.0  # a pattern filling f of its docked view is within this / sqrt(f) m
+BEARING_WINDOW_RAD = math.radians(15.0)  # beams either side of the pattern's bearing read
+STATION_REACH_M = 0.3  # m around that return that are the station (0.40 m wide, 0.13 m deep)
 
 
 def arc_positions(v: torch.Tensor, omega: torch.Tensor, times: torch.Tensor) -> torch.Tensor:
@@ -135,6 +144,27 @@ def escape_turn(
     return turn, escaping
 
 
+def station_in_scan(
+    fill: torch.Tensor,
+    bearing: torch.Tensor,
+    points: torch.Tensor,
+    nearest_m: float,
+    reach_m: float = PATTERN_REACH_M,
+    window: float = BEARING_WINDOW_RAD,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """((B,), (B, 2)): where the laser's returns (B, P, 2, base frame; far ones for beams that saw
+    nothing) agree with a pattern filling `fill` (B,) of its docked view at `bearing` (B,) rad
+    from the base's front, and that return: the nearest within `window` of the bearing, which
+    must lie no nearer the base's centre than the pattern board can ever be (`nearest_m`,
+    docked) and no farther than `reach_m` / sqrt(fill)."""
+    angle = torch.atan2(points[..., 1], points[..., 0])
+    off = torch.remainder(angle - bearing[:, None] + math.pi, 2 * math.pi) - math.pi
+    reach = torch.linalg.norm(points, dim=-1).masked_fill(off.abs() > window, math.inf)
+    nearest, k = reach.min(-1)
+    seen = (nearest >= nearest_m) & (nearest <= reach_m / fill.clamp_min(1e-6).sqrt())
+    return seen, points.gather(1, k[:, None, None].expand(-1, 1, 2))[:, 0]
+
+
 class ScanMemory:
     """The laser returns seen near the base, kept in the world frame (by odometry) for as long
     as they stay within `keep_m` of it: a local map, so an obstacle passed, or one seen once and
@@ -209,6 +239,12 @@ class LaserShield(gym.Wrapper):
         self._angles = torch.as_tensor(u.lidar.beam_angles(), dtype=torch.float32)
         self._max_range = float(u.lidar.max_range)
         self._max_fill = u.max_pattern_area / (u.head_camera.width * u.head_camera.height)
+        self._tan_half_fov = math.tan(math.radians(u.head_camera.fov_deg) / 2)
+        # the pattern board is never nearer the base's centre than when docked
+        self._board_nearest_m = u.station_spec.pattern_x - (
+            u.station_spec.dock_x - Giraff.base_radius
+        )
+        self._laser_mount = torch.tensor([Giraff.laser_mount], dtype=torch.float32)
         self._low, self._high = (
             torch.as_tensor(b, dtype=torch.float32)
             for b in (u.single_action_space.low, u.single_action_space.high)
@@ -250,10 +286,29 @@ class LaserShield(gym.Wrapper):
         det = torch.as_tensor(self._obs["extra"]["detection"], dtype=torch.float32).cpu()
         return torch.where(det[:, 0] > 0.5, det[:, 3] * det[:, 4] / self._max_fill, 0.0)
 
+    def docking_station(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """((B,), (B, 2)): where the shield stands aside for docking, and a laser return on the
+        station there (base frame): the pattern fills `docking_fill` of its docked view or more,
+        at most `MAX_DOCKING_FILL`, and the last scan sees it where a pattern that large can be
+        (`station_in_scan`)."""
+        fill = self.pattern_fill()
+        det = torch.as_tensor(self._obs["extra"]["detection"], dtype=torch.float32).cpu()
+        # the camera looks along the base's heading from above its centre
+        bearing = torch.atan((0.5 - det[:, 1]) * 2 * self._tan_half_fov)
+        ranges = torch.as_tensor(self._obs["extra"]["lidar"], dtype=torch.float32).cpu()
+        points = laser_memory.scan_points(
+            ranges.masked_fill(ranges >= self._max_range * 0.999, 1e3),
+            self._angles,
+            self._laser_mount.expand(ranges.shape[0], 3),
+        )
+        seen, station = station_in_scan(fill, bearing, points, self._board_nearest_m)
+        return (fill >= self.docking_fill) & (fill <= MAX_DOCKING_FILL) & seen, station
+
     def standing_aside(self) -> torch.Tensor:
-        """(B,) where the shield lets the next command through for docking: the pattern fills
-        `docking_fill` of its docked view or more."""
-        return self.pattern_fill() >= self.docking_fill
+        """(B,) where the shield lets the base touch the station (`docking_station`)."""
+        if "detection" not in self._obs["extra"]:
+            return torch.zeros(self.escaping.shape[0], dtype=torch.bool)
+        return self.docking_station()[0]
 
     def shield(self, action):
         extra = self._obs["extra"]
@@ -261,13 +316,14 @@ class LaserShield(gym.Wrapper):
         # the command the robot will drive: the env clips to the action box, so check that one
         command = torch.clamp(a.reshape(-1, a.shape[-1]).float().cpu(), self._low, self._high)
         points = self.memory.in_base_frame(self._pose())
+        if "detection" in extra:
+            # docking is touching the station: its returns are no obstacle, the rest still are
+            docking, station = self.docking_station()
+            on_station = torch.linalg.norm(points - station[:, None], dim=-1) <= STATION_REACH_M
+            points = points.masked_fill((docking[:, None] & on_station)[..., None], 1e3)
         safe_v, safe_w = shielded_command(
             points, command[:, 0], command[:, 1], horizon_s=self.horizon_s, margin=self.margin
         )
-        if "detection" in extra:
-            docking = self.standing_aside()
-            safe_v = torch.where(docking, command[:, 0], safe_v)
-            safe_w = torch.where(docking, command[:, 1], safe_w)
         safe_w, self.escaping = escape_turn(
             self.escaping, points, command[:, 0], command[:, 1], safe_v, safe_w
         )
