@@ -12,8 +12,8 @@ they ran.
 At each crash it names the station if the base is pressing on its body, else finds the point
 of the nearest obstacle, furniture piece or wall the base touches; and the bearing of that point
 from the laser (which sees +-90 degrees from the front edge of the base), and through the shield
-whether it stood aside for docking at the last command (the detected pattern's fill of its
-docked view, `pattern_fill`, at `docking_fill` or more); at each time-out, how
+whether it stood aside for the station at the last command (`LaserShield.standing_aside`) and
+the detected pattern's fill of its docked view (`pattern_fill`); at each time-out, how
 far the robot is from its docked pose, how far off it heads, and how far it moved in the last
 10 s. Prints a line per task and, last, JSON with the counts.
 """
