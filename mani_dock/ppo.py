@@ -33,7 +33,7 @@ from tqdm import tqdm
 
 from mani_dock.learning.advantages import gae
 from mani_dock.learning.agent import DockingAgent
-from mani_dock.learning.curriculum import StartCurriculum
+from mani_dock.learning.curriculum import ObstacleCurriculum, StartCurriculum
 from mani_dock.learning.demos import load_demos, to_branches
 from mani_dock.learning.envs import (
     DOCK_ENV_ID,
@@ -77,6 +77,10 @@ class Args:
     envs; with the curriculum they come in once its starts reach the task's full region"""
     obstacle_envs: int | None = None
     """how many of the envs place the obstacles (None: all); the others train obstacle-free"""
+    obstacle_curriculum: bool = False
+    """the obstacles come in 0.6-0.8 m off the straight line and move onto it (the task's 0-0.2 m)
+    as the cluttered envs dock (mani_dock.learning.curriculum.ObstacleCurriculum); needs
+    --obstacles and the start curriculum"""
     detector: str = "oracle"
     """who finds the pattern for the reward and the observation"""
     discrete: bool = False
@@ -154,6 +158,7 @@ class Args:
 DOCK_ONLY_ARGS = dict(
     obstacles=0,
     obstacle_envs=None,
+    obstacle_curriculum=False,
     detector="oracle",
     discrete=False,
     detection_memory=False,
@@ -237,6 +242,8 @@ def main(args: Args) -> dict:
         raise SystemExit(
             f"--obstacle-envs must be in [0, --num-envs {args.num_envs}], got {args.obstacle_envs}"
         )
+    if args.obstacle_curriculum and not (args.obstacles and args.curriculum):
+        raise SystemExit("--obstacle-curriculum moves --obstacles in after the start curriculum")
     if args.bc_coef < 0:
         raise SystemExit(f"--bc-coef must be >= 0, got {args.bc_coef}")
     if args.critic_warmup_iters < 0:
@@ -346,6 +353,7 @@ def main(args: Args) -> dict:
         agent.load_state_dict(init["agent"])
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
     curriculum = StartCurriculum() if args.curriculum else None
+    obstacle_curriculum = ObstacleCurriculum() if args.obstacle_curriculum else None
     iterations = args.total_timesteps // batch
     start_iteration, global_step = 0, 0
     if state is not None:
@@ -360,6 +368,8 @@ def main(args: Args) -> dict:
         torch.set_rng_state(state["torch_rng"])
         if curriculum is not None and state.get("curriculum") is not None:
             curriculum.load_state_dict(state["curriculum"])
+        if obstacle_curriculum is not None:
+            obstacle_curriculum.load_state_dict(state["obstacle_curriculum"])
         print(f"resuming {run} at iteration {start_iteration} ({global_step} steps)", flush=True)
     else:
         start_run_folder(run, args)
@@ -374,7 +384,9 @@ def main(args: Args) -> dict:
         if args.obstacles and not full:
             envs.set_obstacles_enabled(enabled)
         if curriculum is not None:
-            envs.set_start_ranges(**curriculum.ranges())
+            envs.set_task("set_start_ranges", **curriculum.ranges())
+        if obstacle_curriculum is not None:
+            envs.set_task("set_obstacle_offset", obstacle_curriculum.offset())
         if args.obstacles and full:
             envs.set_obstacles_enabled(enabled)
 
@@ -439,6 +451,10 @@ def main(args: Args) -> dict:
                 if ep.get("obstacles_placed"):  # the cluttered envs' episodes, apart
                     for key in ("success_once", "fail_once"):
                         writer.add_scalar(f"train_obstacles/{key}", ep[key], global_step)
+                    if obstacle_curriculum is not None and obstacle_curriculum.record(
+                        ep["success_once"] > 0
+                    ):
+                        place_obstacles()
                 if curriculum is not None and curriculum.record(ep["success_once"] > 0):
                     place_obstacles()
             global_step += n
@@ -511,6 +527,9 @@ def main(args: Args) -> dict:
         writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], global_step)
         if curriculum is not None:
             writer.add_scalar("charts/curriculum_level", curriculum.level, global_step)
+        if obstacle_curriculum is not None:
+            level = obstacle_curriculum.level
+            writer.add_scalar("charts/obstacle_curriculum_level", level, global_step)
         writer.add_scalar("losses/value_loss", v_loss.item(), global_step)
         writer.add_scalar("losses/explained_variance", float(explained), global_step)
         writer.add_scalar("charts/critic_warmup", float(warmup), global_step)
@@ -559,6 +578,9 @@ def main(args: Args) -> dict:
                 args=saved_args,
                 obs_spec=spec.to_dict(),
                 curriculum=curriculum.state_dict() if curriculum is not None else None,
+                obstacle_curriculum=(
+                    obstacle_curriculum.state_dict() if obstacle_curriculum is not None else None
+                ),
             ),
         )
     writer.close()

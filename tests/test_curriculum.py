@@ -1,4 +1,5 @@
-"""The start curriculum: its region, its promotion rule, its state across a resume."""
+"""The start and obstacle curricula: their regions, their promotion rule, their state across a
+resume."""
 
 import inspect
 
@@ -8,7 +9,9 @@ from mani_dock.learning.curriculum import (
     FULL_BEARING_DEG,
     FULL_DISTANCE,
     FULL_HEADING_DEG,
+    ObstacleCurriculum,
     StartCurriculum,
+    obstacle_offset,
     start_ranges,
 )
 from mani_dock.task.dock_env import MobileDockEnv
@@ -37,6 +40,17 @@ def test_region_widens_monotonically_from_close_and_facing():
         previous = r
     with pytest.raises(ValueError, match="fraction"):
         start_ranges(1.5)
+
+
+def test_obstacles_move_from_beside_the_path_onto_the_tasks_own_offset():
+    assert obstacle_offset(1.0) == MobileDockEnv.obstacle_offset == (0.0, 0.2)
+    assert obstacle_offset(0.0)[0] >= 0.25 + 0.35  # a base's and an obstacle's radius clear
+    offsets = [obstacle_offset(level / 4) for level in range(5)]
+    assert all(a[0] > b[0] and a[1] > b[1] for a, b in zip(offsets, offsets[1:], strict=False))
+    c = ObstacleCurriculum()
+    assert c.offset() == obstacle_offset(0.0) and c.levels == 4
+    with pytest.raises(ValueError, match="fraction"):
+        obstacle_offset(-0.1)
 
 
 def test_promotes_only_on_a_full_window_of_successes_and_stops_at_the_top():

@@ -154,6 +154,35 @@ def test_every_cluttered_task_places_all_its_obstacles_clear_of_each_other():
     env.close()
 
 
+def test_a_curriculum_stands_the_obstacles_off_the_line_and_back():
+    env = gym.make(
+        "MobileDock-v1", obs_mode="state", obstacles=2, detector="none", reward_mode="sparse"
+    )
+    u = env.unwrapped
+
+    def offsets(seeds) -> list[float]:
+        out = []
+        for seed in seeds:
+            env.reset(seed=seed)
+            start = u.agent.base_pose_2d[0, :2]
+            path = u.docked_base_xy - start
+            normal = torch.stack([-path[1], path[0]]) / path.norm()
+            out += [abs(float((o.pose.p[0, :2] - start) @ normal)) for o in u.obstacles]
+        return out
+
+    task = offsets(range(5))
+    assert max(task) <= 0.2 + 1e-4
+    u.set_obstacle_offset((0.6, 0.8))
+    assert all(0.6 - 1e-4 <= d <= 0.8 + 1e-4 for d in offsets(range(5)))
+    u.set_obstacle_offset((0.0, 0.2))
+    assert offsets(range(5)) == pytest.approx(task)  # the same seeds, the same tasks again
+    for bad in ((-0.1, 0.2), (0.3, 0.1), (0.0, float("nan"))):
+        with pytest.raises(ValueError, match="obstacle_offset_m"):
+            u.set_obstacle_offset(bad)
+    assert u.obstacle_offset == (0.0, 0.2)
+    env.close()
+
+
 def test_obstacles_that_cannot_fit_are_refused():
     with pytest.raises(ValueError, match="obstacles=3 cannot fit"):
         gym.make("MobileDock-v1", obs_mode="state", obstacles=3)

@@ -11,8 +11,9 @@ from mani_dock.ppo import main
 
 
 def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
-    # one of the two envs holds its obstacles back until the curriculum's last level
-    clutter = dict(obstacles=2, obstacle_envs=1)
+    # one of the two envs holds its obstacles back until the curriculum's last level, then
+    # places them off the line (the obstacle curriculum's first level)
+    clutter = dict(obstacles=2, obstacle_envs=1, obstacle_curriculum=True)
     threads = torch.get_num_threads()
     main(ppo_args(tmp_path, **clutter))
     assert torch.get_num_threads() == threads  # the workers' one thread stays in the workers
@@ -39,7 +40,8 @@ def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
     state["curriculum"]["level"] = 10
     torch.save(state, ckpt)
     main(ppo_args(tmp_path, total_timesteps=96, resume=True, eval_every=0, **clutter))
-    assert torch.load(ckpt, weights_only=True)["curriculum"]["level"] == 10
+    state = torch.load(ckpt, weights_only=True)
+    assert state["curriculum"]["level"] == 10 and state["obstacle_curriculum"]["level"] == 0
     logged = EventAccumulator(str(tmp_path / "tiny")).Reload().Tags()["scalars"]
     assert "train_obstacles/success_once" in logged  # the cluttered env placed its obstacles
 
@@ -64,6 +66,8 @@ def test_ppo_rejects_bad_options(tmp_path, ppo_args):
         main(ppo_args(tmp_path, obstacles=2, obstacle_envs=3))
     with pytest.raises(SystemExit, match="it needs --obstacles"):
         main(ppo_args(tmp_path, obstacle_envs=1))
+    with pytest.raises(SystemExit, match="--obstacle-curriculum moves --obstacles"):
+        main(ppo_args(tmp_path, obstacle_curriculum=True))
     with pytest.raises(SystemExit, match="less than one iteration"):
         main(ppo_args(tmp_path, total_timesteps=4))
     with pytest.raises(SystemExit, match="--learning-rate must be > 0"):

@@ -1,5 +1,7 @@
-"""A start curriculum for training: episodes begin close to the station and facing it, and the
-start region widens to the task's full one as the policy docks.
+"""Training curricula: a start curriculum (episodes begin close to the station and facing it,
+and the start region widens to the task's full one as the policy docks) and an obstacle
+curriculum (the cluttered tasks' obstacles stand off the straight line and move onto it as the
+policy docks past them).
 
 Docking rewards a 5 cm, 10 degree arrival, which random exploration from 4 m and 60 degrees off
 never finds: the untrained policy's actions dock from about 1 in 10 starts 0.3-0.5 m straight
@@ -7,6 +9,12 @@ ahead, and from none of 20 starts 0.5-0.7 m out (`results/random_docking.jsonl`,
 `python scripts/random_docking.py --ranges 0.3 0.5 0.5 0.7 0.7 1.0`), so the first level
 starts where it does, and what is learned there carries outwards. The evaluation always uses the
 full region.
+
+From random weights, obstacles placed on the line at once left the cluttered tasks sparse again:
+in 75k steps with them in, no cluttered episode docked (`results/fig5_obstacle_attempts.json`).
+The obstacle curriculum's first level stands them 0.6-0.8 m off the line, where they only graze
+the straight approach (base radius 0.25 m, an obstacle's footprint 0.37 m at most), so the
+policy first docks beside them, then round them as they move in.
 """
 
 from __future__ import annotations
@@ -26,31 +34,47 @@ FULL_HEADING_DEG = float(_DEFAULTS["start_heading_deg"].default[1])
 EASY_DISTANCE = (0.3, 0.5)
 EASY_BEARING_DEG = 5.0
 EASY_HEADING_DEG = 5.0
+# the task's obstacle offset from the start-to-station line, and the obstacle curriculum's first
+FULL_OBSTACLE_OFFSET = tuple(MobileDockEnv.obstacle_offset)
+EASY_OBSTACLE_OFFSET = (0.6, 0.8)
+
+
+def _check_fraction(fraction: float) -> None:
+    if not 0.0 <= fraction <= 1.0:
+        raise ValueError(f"curriculum fraction must lie in [0, 1], got {fraction}")
+
+
+def _lerp(easy: float, full: float, fraction: float) -> float:
+    return full if fraction == 1.0 else easy + fraction * (full - easy)  # the top level exact
 
 
 def start_ranges(fraction: float) -> dict[str, tuple[float, float]]:
     """The start region a `fraction` (0: easiest, 1: full) of the way to the task's own, as
     MobileDock-v1.set_start_ranges' arguments."""
-    if not 0.0 <= fraction <= 1.0:
-        raise ValueError(f"curriculum fraction must lie in [0, 1], got {fraction}")
-
-    def lerp(easy: float, full: float) -> float:
-        return easy + fraction * (full - easy)
-
-    bearing = lerp(EASY_BEARING_DEG, FULL_BEARING_DEG)
-    heading = lerp(EASY_HEADING_DEG, FULL_HEADING_DEG)
+    _check_fraction(fraction)
+    bearing = _lerp(EASY_BEARING_DEG, FULL_BEARING_DEG, fraction)
+    heading = _lerp(EASY_HEADING_DEG, FULL_HEADING_DEG, fraction)
     return dict(
-        distance=(
-            lerp(EASY_DISTANCE[0], FULL_DISTANCE[0]),
-            lerp(EASY_DISTANCE[1], FULL_DISTANCE[1]),
+        distance=tuple(
+            _lerp(e, f, fraction) for e, f in zip(EASY_DISTANCE, FULL_DISTANCE, strict=True)
         ),
         bearing_deg=(-bearing, bearing),
         heading_deg=(-heading, heading),
     )
 
 
+def obstacle_offset(fraction: float) -> tuple[float, float]:
+    """The obstacles' offset from the straight line a `fraction` (0: easiest, 1: the task's) of
+    the way to the task's own, as MobileDock-v1.set_obstacle_offset's argument."""
+    _check_fraction(fraction)
+    return tuple(
+        _lerp(e, f, fraction)
+        for e, f in zip(EASY_OBSTACLE_OFFSET, FULL_OBSTACLE_OFFSET, strict=True)
+    )
+
+
 @dataclass
-class StartCurriculum:
+class Curriculum:
     """Moves up one of `levels` steps when `promote_at` of the last `window` training episodes
     docked; the window restarts at each level, so a level is judged on its own episodes."""
 
@@ -74,9 +98,6 @@ class StartCurriculum:
     def fraction(self) -> float:
         return self.level / self.levels
 
-    def ranges(self) -> dict[str, tuple[float, float]]:
-        return start_ranges(self.fraction)
-
     def record(self, docked: bool) -> bool:
         """Count one finished training episode; True when this moved the curriculum up."""
         self.recent.append(bool(docked))
@@ -95,3 +116,22 @@ class StartCurriculum:
             raise ValueError(f"curriculum level {state['level']} is outside [0, {self.levels}]")
         self.level = int(state["level"])
         self.recent = deque((bool(r) for r in state["recent"]), maxlen=self.window)
+
+
+@dataclass
+class StartCurriculum(Curriculum):
+    """The start region, widened level by level (`start_ranges`)."""
+
+    def ranges(self) -> dict[str, tuple[float, float]]:
+        return start_ranges(self.fraction)
+
+
+@dataclass
+class ObstacleCurriculum(Curriculum):
+    """The obstacles' offset from the line, narrowed level by level (`obstacle_offset`); it
+    counts the cluttered tasks' episodes only."""
+
+    levels: int = 4
+
+    def offset(self) -> tuple[float, float]:
+        return obstacle_offset(self.fraction)

@@ -273,12 +273,13 @@ class DockVectorEnv:
             return getattr(self.env.unwrapped, name)
         return self.env.get_attr(name)[0]
 
-    def set_start_ranges(self, **ranges) -> None:
-        """MobileDock-v1.set_start_ranges in every env; it applies from their next reset."""
+    def set_task(self, method: str, *args, **kwargs) -> None:
+        """Calls a MobileDock-v1 setter (set_start_ranges, set_obstacle_offset: a curriculum's)
+        in every env; it applies from their next reset."""
         if self.gpu:
-            self.env.unwrapped.set_start_ranges(**ranges)
+            getattr(self.env.unwrapped, method)(*args, **kwargs)
         else:
-            self.env.call("set_start_ranges", **ranges)
+            self.env.call(method, *args, **kwargs)
 
     def set_obstacles_enabled(self, enabled: list[bool]) -> None:
         """MobileDock-v1.obstacles_enabled, one per env; it applies from their next reset."""

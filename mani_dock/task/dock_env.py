@@ -101,8 +101,9 @@ class MobileDockEnv(BaseEnv):
       pattern is sometimes off-centre or out of view), head tilt 0.1-0.4 rad; `obstacles`
       placed in every task, in a row between the start and the station, each within 0.2 m of
       the straight line and clear of the final 1 m lane (starts are drawn far enough out for
-      the row: with 2 obstacles, about 3-4 m; `obstacles_enabled` holds them back, under the
-      floor, per sub-scene, for a training curriculum); furniture placed clear of the start, the
+      the row: with 2 obstacles, about 3-4 m; for a training curriculum, `obstacles_enabled`
+      holds them back, under the floor, per sub-scene, and `set_obstacle_offset` stands them
+      further off the line); furniture placed clear of the start, the
       station and a corridor 1.1 m either side of the line, so a way round them stays free
 
     **Success Conditions:**
@@ -151,7 +152,7 @@ class MobileDockEnv(BaseEnv):
     docking_heading = 0.0  # the robot faces +x, towards the station's wall, when docked
     collision_force_threshold = 1.0  # N of contact force with anything but the docking face
     furniture_corridor_half_width = 1.1  # m kept free around the start-to-station line
-    obstacle_lateral_offset = 0.2  # m, at most, of an obstacle's centre off that line
+    obstacle_offset = (0.0, 0.2)  # m of an obstacle's centre off that line, either side
     approach_lane_length = 1.0  # m in front of the docked pose kept free for the final approach
     start_clearance = 0.15  # m kept free around the start's base
     obstacle_gap = 0.06  # m, at least, between neighbouring obstacles of the row
@@ -292,6 +293,12 @@ class MobileDockEnv(BaseEnv):
         self.start_distance = distance
         self.start_bearing = tuple(math.radians(v) for v in bearing)
         self.start_heading = tuple(math.radians(v) for v in heading)
+
+    def set_obstacle_offset(self, offset_m: tuple[float, float]) -> None:
+        """How far (min, max, metres) each obstacle's centre stands off the start-to-station line,
+        either side, from the next reset (a training curriculum moves them onto the line; the
+        task's own is (0, 0.2): the row blocks the straight approach)."""
+        self.obstacle_offset = _check_range("obstacle_offset_m", offset_m, lower=0.0)
 
     def _check_row_fits(self, max_distance: float) -> None:
         need = self.obstacle_row_length(torch.full((1, self.num_obstacles), OBSTACLE_MAX_RADIUS))
@@ -480,7 +487,11 @@ class MobileDockEnv(BaseEnv):
                 along = geometry.obstacle_row_offsets(length, radii, **gaps, uniform=uniform)
                 unit = path / length[:, None]
                 normal = torch.stack([-unit[:, 1], unit[:, 0]], 1)
-                side = self.obstacle_lateral_offset * (2 * torch.rand(b, self.num_obstacles) - 1)
+                # |offset| uniform in [lo, hi], either side: with lo = 0 the draw the task has
+                # always made
+                u = 2 * torch.rand(b, self.num_obstacles) - 1
+                lo, hi = self.obstacle_offset
+                side = torch.sign(u) * lo + u * (hi - lo)
                 for k, obstacle in enumerate(self.obstacles):
                     xy = start_xy + along[:, k : k + 1] * unit + side[:, k : k + 1] * normal
                     yaw = torch.rand(b) * 2 * math.pi
