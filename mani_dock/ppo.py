@@ -78,7 +78,7 @@ class Args:
     obstacle_envs: int | None = None
     """how many of the envs place the obstacles (None: all); the others train obstacle-free"""
     obstacle_curriculum: bool = False
-    """the obstacles come in 0.6-0.8 m off the straight line and move onto it (the task's 0-0.2 m)
+    """the obstacles come in 1.0-1.2 m off the straight line and move onto it (the task's 0-0.2 m)
     as the cluttered envs dock (mani_dock.learning.curriculum.ObstacleCurriculum); needs
     --obstacles and the start curriculum"""
     detector: str = "oracle"

@@ -44,11 +44,11 @@ def test_region_widens_monotonically_from_close_and_facing():
 
 def test_obstacles_move_from_beside_the_path_onto_the_tasks_own_offset():
     assert obstacle_offset(1.0) == MobileDockEnv.obstacle_offset == (0.0, 0.2)
-    assert obstacle_offset(0.0)[0] >= 0.25 + 0.35  # a base's and an obstacle's radius clear
-    offsets = [obstacle_offset(level / 4) for level in range(5)]
+    assert obstacle_offset(0.0)[0] >= 0.25 + 0.37  # a base's and an obstacle's radius clear
+    offsets = [obstacle_offset(level / 5) for level in range(6)]
     assert all(a[0] > b[0] and a[1] > b[1] for a, b in zip(offsets, offsets[1:], strict=False))
     c = ObstacleCurriculum()
-    assert c.offset() == obstacle_offset(0.0) and c.levels == 4
+    assert c.offset() == obstacle_offset(0.0) and c.levels == 5
     with pytest.raises(ValueError, match="fraction"):
         obstacle_offset(-0.1)
 

@@ -12,9 +12,12 @@ full region.
 
 From random weights, obstacles placed on the line at once left the cluttered tasks sparse again:
 in 75k steps with them in, no cluttered episode docked (`results/fig5_obstacle_attempts.json`).
-The obstacle curriculum's first level stands them 0.6-0.8 m off the line, where they only graze
-the straight approach (base radius 0.25 m, an obstacle's footprint 0.37 m at most), so the
-policy first docks beside them, then round them as they move in.
+The obstacle curriculum's first level stands them 1.0-1.2 m off the line, out of the way of the
+obstacle-free policy's paths: `models/ppo_paper.pt` docked 15 of 20 such tasks and hit no
+obstacle, where at 0.6-0.8 m it hit one in 13 of 20, and on the line in 17 (its paths curve in
+from a start's heading offset; `results/obstacle_offsets_ppo_paper.jsonl`, printed by
+`python scripts/obstacle_offsets.py --checkpoint models/ppo_paper.pt --offsets 0 0.2 0.6 0.8 1
+1.2`). So the policy first docks beside them, then round them as they move in.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ EASY_BEARING_DEG = 5.0
 EASY_HEADING_DEG = 5.0
 # the task's obstacle offset from the start-to-station line, and the obstacle curriculum's first
 FULL_OBSTACLE_OFFSET = tuple(MobileDockEnv.obstacle_offset)
-EASY_OBSTACLE_OFFSET = (0.6, 0.8)
+EASY_OBSTACLE_OFFSET = (1.0, 1.2)
 
 
 def _check_fraction(fraction: float) -> None:
@@ -131,7 +134,7 @@ class ObstacleCurriculum(Curriculum):
     """The obstacles' offset from the line, narrowed level by level (`obstacle_offset`); it
     counts the cluttered tasks' episodes only."""
 
-    levels: int = 4
+    levels: int = 5
 
     def offset(self) -> tuple[float, float]:
         return obstacle_offset(self.fraction)
