@@ -10,6 +10,7 @@ import pytest
 import torch
 from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 
+from mani_dock.task import geometry
 from mani_dock.task.actions import DiscreteDockActions
 from mani_dock.task.dock_env import MAX_EPISODE_STEPS
 
@@ -161,13 +162,14 @@ def test_a_curriculum_stands_the_obstacles_off_the_line_and_back():
     u = env.unwrapped
 
     def offsets(seeds) -> list[float]:
+        # each obstacle stands beside the start-to-station segment, so this is its line offset
         out = []
         for seed in seeds:
             env.reset(seed=seed)
             start = u.agent.base_pose_2d[0, :2]
-            path = u.docked_base_xy - start
-            normal = torch.stack([-path[1], path[0]]) / path.norm()
-            out += [abs(float((o.pose.p[0, :2] - start) @ normal)) for o in u.obstacles]
+            for o in u.obstacles:
+                d = geometry.point_segment_distance(o.pose.p[0, :2], start, u.docked_base_xy)
+                out.append(float(d))
         return out
 
     task = offsets(range(5))

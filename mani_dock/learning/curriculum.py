@@ -48,7 +48,7 @@ def _check_fraction(fraction: float) -> None:
 
 
 def _lerp(easy: float, full: float, fraction: float) -> float:
-    return full if fraction == 1.0 else easy + fraction * (full - easy)  # the top level exact
+    return (1.0 - fraction) * easy + fraction * full  # exact at both ends
 
 
 def start_ranges(fraction: float) -> dict[str, tuple[float, float]]:
