@@ -41,9 +41,13 @@ from mani_dock.learning.evaluation import (
 )
 from mani_dock.learning.policies import make_policy
 from mani_dock.paths import SHIPPED_DETECTOR
+from mani_dock.perception.model import SCORE_THRESHOLD
 from mani_dock.runs import file_digest, folder_lock, write_json_atomic
 from mani_dock.task.dock_env import CONTROL_FREQ, TASK_REVISION
 from mani_dock.task.odometry import check_noise
+
+# the model detector's threshold of every evaluation folder that does not record one
+LEGACY_SCORE_THRESHOLD = 0.5
 
 
 @dataclass
@@ -63,6 +67,8 @@ class Args:
     """who finds the pattern for ppo and align-and-drive (the expert needs none)"""
     detector_checkpoint: Path = SHIPPED_DETECTOR
     """the fine-tuned detector, for --detector model"""
+    detector_threshold: float = SCORE_THRESHOLD
+    """the lowest score of --detector model that counts as the pattern"""
     shield: bool = False
     """drive through the laser safety shield (`mani_dock.task.shield.LaserShield`): a command
     that would hit what the laser has seen becomes the nearest one that does not"""
@@ -102,6 +108,8 @@ def _check(args: Args) -> Path:
         raise SystemExit("--videos records from one process: use --workers 1")
     if args.checkpoint is not None and not Path(args.checkpoint).is_file():
         raise SystemExit(f"policy checkpoint {args.checkpoint} does not exist")
+    if not 0.0 <= args.detector_threshold <= 1.0:
+        raise SystemExit(f"--detector-threshold must be in [0, 1], got {args.detector_threshold}")
     if args.detector == "model" and not Path(args.detector_checkpoint).is_file():
         raise SystemExit(f"--detector model: no detector checkpoint at {args.detector_checkpoint}")
     name = "expert" if args.policy == "expert" else f"{args.policy}_{args.detector}"
@@ -147,6 +155,8 @@ def _config(args: Args) -> dict:
         config["checkpoint_sha256"] = file_digest(args.checkpoint)
     if args.detector == "model":
         config["detector_sha256"] = file_digest(args.detector_checkpoint)
+        if args.detector_threshold != LEGACY_SCORE_THRESHOLD:  # older folders ran at 0.5
+            config["detector_threshold"] = str(args.detector_threshold)
     return config
 
 
@@ -167,6 +177,7 @@ def args_from_config(config: dict, **overrides) -> Args:
         detector=Args.detector if config["detector"] == "none" else config["detector"],
         furniture=int(config["furniture"]),
         time_limit_s=float(config["time_limit_s"]),
+        detector_threshold=float(config.get("detector_threshold", LEGACY_SCORE_THRESHOLD)),
         shield=shield,
         shield_margin=margin,
         odometry_noise=tuple(json.loads(noise.replace("(", "[").replace(")", "]")))
@@ -182,7 +193,9 @@ def make_env(args: Args, policy, out: Path, detector: str) -> gym.Env:
         furniture=args.furniture, max_episode_steps=steps, odometry_noise=args.odometry_noise
     )
     if detector == "model":
-        kwargs["detector_kwargs"] = dict(checkpoint=str(args.detector_checkpoint))
+        kwargs["detector_kwargs"] = dict(
+            checkpoint=str(args.detector_checkpoint), score_threshold=args.detector_threshold
+        )
     reward_mode = "sparse" if detector == "none" else "normalized_dense"
     config = EnvConfig(
         num_envs=1,

@@ -64,6 +64,8 @@ def command(config: dict, episodes: int, folder: str) -> str:
             parts.append(f"--{name.replace('_', '-')} {getattr(args, name)}")
     if "detector_sha256" in config and config["detector_sha256"] != file_digest(SHIPPED_DETECTOR):
         parts.append(f"--detector-checkpoint <detector {config['detector_sha256']}>")
+    if args.detector == "model" and args.detector_threshold != default.detector_threshold:
+        parts.append(f"--detector-threshold {args.detector_threshold}")
     if args.shield:
         parts.append("--shield")
         if args.shield_margin != default.shield_margin:
@@ -83,7 +85,10 @@ def row(folder: Path) -> str:
     policy = config["checkpoint"] if config["checkpoint"] != "None" else config["policy"]
     shield = "yes" if parse_shield_entry(config.get("shield"))[0] else "no"
     noise = config.get("odometry_noise", "none")
-    cells = [f"`{name}`", f"`{policy}`", config["detector"], shield, config["obstacles"], noise]
+    detector = config["detector"]
+    if detector == "model":
+        detector += f" (score >= {args_from_config(config).detector_threshold})"
+    cells = [f"`{name}`", f"`{policy}`", detector, shield, config["obstacles"], noise]
     if summary is None or summary["episodes"] < on_file:
         cells += [f"{on_file} on file, unfinished", "", "", ""]
         episodes = on_file

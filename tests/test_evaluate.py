@@ -160,6 +160,8 @@ def test_bad_options_fail_before_any_work(tmp_path):
         main(Args(policy="expert", shield=True, shield_margin=-0.1, out=tmp_path / "a"))
     with pytest.raises(SystemExit, match="--workers 1"):
         main(Args(policy="expert", workers=2, videos=1, out=tmp_path / "a"))
+    with pytest.raises(SystemExit, match="--detector-threshold"):
+        main(Args(policy="expert", detector_threshold=1.5, out=tmp_path / "a"))
     with pytest.raises(SystemExit, match="detector checkpoint"):
         missing = bad.with_name("x.pt")
         main(Args(policy="align-and-drive", detector="model", detector_checkpoint=missing))
@@ -208,6 +210,13 @@ def test_a_folders_config_reads_back_as_its_options_and_old_tasks_are_refused(tm
     back = args_from_config(config)
     assert _config(back) == config and back.odometry_noise == (0.02, 0.0175)
     assert "odometry_noise" not in _config(Args(checkpoint=Path("models/bc_sd.pt")))
+    # the model detector's threshold: recorded unless it is the 0.5 older folders ran at
+    for threshold in (0.5, 0.8):
+        model = _config(
+            Args(checkpoint=Path("models/bc_sd.pt"), detector="model", detector_threshold=threshold)
+        )
+        assert ("detector_threshold" in model) == (threshold != 0.5)
+        assert args_from_config(model).detector_threshold == threshold
     old = {k: v for k, v in config.items() if k != "task_revision"}
     with pytest.raises(ValueError, match="task revision 1"):
         args_from_config(old)

@@ -21,6 +21,8 @@ def test_a_rows_command_gives_back_its_folders_config(tmp_path):
     for options in (
         dict(obstacles=2, shield=True, detector="model", odometry_noise=(0.02, 0.0175)),
         dict(shield=True, shield_margin=0.05, furniture=3, time_limit_s=50.0),
+        dict(detector="model", detector_threshold=0.8),
+        dict(detector="model", detector_threshold=0.5),
     ):
         args = evaluate.Args(checkpoint=Path("models/bc_sd.pt"), seed=7, episodes=4, **options)
         config = evaluate._config(args)

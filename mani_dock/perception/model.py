@@ -27,6 +27,10 @@ SSD_LEVELS = 6  # SSDlite's feature maps, each with its own default-box scale
 SSD_ASPECT_RATIOS = [[2, 3]] * SSD_LEVELS  # torchvision's, which its head is sized for
 RPN_SIZES = 5  # torchvision's MobileNet Faster R-CNNs: 5 anchor sizes x 3 ratios on every level
 RPN_ASPECT_RATIOS = (0.5, 1.0, 2.0)
+# the lowest score that counts as the pattern (torchvision's box_score_thresh at inference):
+# on the frames a searching robot sees, 0.5 let furniture through in 1.1-1.5 % of the frames
+# without the pattern, 0.8 in none, at a recall of 0.89 for 0.96 (scripts/detector_agreement.py)
+SCORE_THRESHOLD = 0.8
 CLASS_NAMES = ["charging_pattern"]  # label 1; torchvision keeps 0 for the background
 ARCHS = {
     "fasterrcnn_mobilenet_v3_large_fpn": fasterrcnn_mobilenet_v3_large_fpn,
@@ -167,7 +171,7 @@ class ModelDetector:
     def __init__(
         self,
         checkpoint: Path,
-        score_threshold: float = 0.5,
+        score_threshold: float = SCORE_THRESHOLD,
         device: str | None = None,
         runtime: str = "auto",
     ):
