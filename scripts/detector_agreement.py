@@ -46,8 +46,9 @@ class Args:
     """drive this policy checkpoint (the oracle in the loop) instead of the expert"""
     shield: bool = False
     """drive the policy through the laser shield"""
-    thresholds: tuple[float, ...] = (0.5,)
-    """score thresholds to report (the model backend runs at the lowest)"""
+    thresholds: tuple[float, ...] = ()
+    """score thresholds to report (the model backend runs at the lowest); none: the boxes the
+    backend finds, at its own threshold"""
 
 
 def _driver(args: Args):
@@ -64,18 +65,20 @@ def _driver(args: Args):
 
 
 def main(args: Args) -> list[dict]:
-    if not args.thresholds or not all(0.0 <= t <= 1.0 for t in args.thresholds):
+    if not all(0.0 <= t <= 1.0 for t in args.thresholds):
         raise SystemExit(f"--thresholds must be scores in [0, 1], got {args.thresholds}")
     if args.shield and args.policy is None:
         raise SystemExit("--shield drives a --policy through the shield; the expert needs none")
     kwargs: dict = dict(args.detector_kwargs)
-    if args.detector == "model":
+    if args.detector == "model" and args.thresholds:
         kwargs["score_threshold"] = min(args.thresholds)
     backend = make_detector(args.detector, **kwargs)
     torch.set_num_threads(1)
     env, frame_of, reset, act = _driver(args)
     u = env.unwrapped
-    counts = {t: dict(hits=0, alarms=0, false_boxes=0) for t in args.thresholds}
+    # a found box's score, 1 above every threshold where none is asked for
+    cuts = args.thresholds or (0.0,)
+    counts = {t: dict(hits=0, alarms=0, false_boxes=0) for t in cuts}
     visible = empty = frames = 0
     seconds = 0.0
     for episode in range(args.episodes):
@@ -88,7 +91,7 @@ def main(args: Args) -> list[dict]:
             found = backend(CameraFrame(rgb=frame_of(obs)))
             seconds += time.perf_counter() - t0
             frames += 1
-            score = float(found.scores[0]) if found.found[0] else -1.0
+            score = (float(found.scores[0]) if args.thresholds else 1.0) if found.found[0] else -1.0
             if oracle.found[0]:
                 iou = float(box_iou(found.boxes, oracle.boxes)[0, 0]) if found.found[0] else 0.0
                 seen = bool(oracle.areas[0] >= 50)
@@ -111,7 +114,7 @@ def main(args: Args) -> list[dict]:
                 detector=args.detector,
                 driver=str(args.policy or "expert"),
                 obstacles=args.obstacles,
-                score_threshold=t,
+                score_threshold=t if args.thresholds else "the backend's",
                 frames=frames,
                 visible_frames=visible,
                 recall_iou50=round(c["hits"] / max(visible, 1), 4),
