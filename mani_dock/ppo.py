@@ -9,10 +9,11 @@
     python -m mani_dock.ppo --env-id PushCube-v1 --no-curriculum --no-detection-memory \
         --exp-name push_cube                     # the same PPO on any ManiSkill env with rgb
 
-Writes runs/NAME/args.json, runs/NAME/ckpt.pt (everything to resume), runs/NAME/policy.pt (the
-policy alone, for `mani_dock.evaluate`) and policy_<step>.pt at every evaluation, all
-atomically, videos of the evaluation episodes in runs/NAME/videos and TensorBoard logs with
-ManiSkill's names (charts/, losses/, train/, eval/, time/).
+Writes runs/NAME/args.json, runs/NAME/ckpt.pt (everything to resume; the optimizer's moments
+in bfloat16 keep it under git's 20 MB, so a run can go on on another machine),
+runs/NAME/policy.pt (the policy alone, for `mani_dock.evaluate`) and policy_<step>.pt at every
+evaluation, all atomically, videos of the evaluation episodes in runs/NAME/videos and
+TensorBoard logs with ManiSkill's names (charts/, losses/, train/, eval/, time/).
 """
 
 from __future__ import annotations
@@ -49,10 +50,12 @@ from mani_dock.learning.policies import (
     policy_payload,
     saved_near_range,
 )
+from mani_dock.paths import SHIPPED_DETECTOR
 from mani_dock.runs import (
     arg_strings,
     check_resumed_options,
     check_run_folder,
+    compact_optimizer_state,
     pick_device,
     save_atomic,
     seed_everything,
@@ -83,6 +86,9 @@ class Args:
     --obstacles and the start curriculum"""
     detector: str = "oracle"
     """who finds the pattern for the reward and the observation"""
+    detector_checkpoint: Path = SHIPPED_DETECTOR
+    """with --detector model, the detector that runs in the training envs (models/detector_240.pt
+    costs a third of the shipped one's time per frame)"""
     discrete: bool = False
     """the paper's discrete actions instead of continuous [v, omega, tilt]"""
     detection_memory: bool = True
@@ -160,6 +166,7 @@ DOCK_ONLY_ARGS = dict(
     obstacle_envs=None,
     obstacle_curriculum=False,
     detector="oracle",
+    detector_checkpoint=SHIPPED_DETECTOR,
     discrete=False,
     detection_memory=False,
     near_range_m=0.0,
@@ -203,6 +210,28 @@ def evaluate(agent: DockingAgent, env: DockVectorEnv, episodes: int, seed: int, 
         obs = out["obs"]
         results += out["episodes"]
     return {k: float(np.mean([r[k] for r in results[:episodes]])) for k in results[0]}
+
+
+def env_config(args: Args, control_mode: str) -> EnvConfig:
+    """The envs a run trains and evaluates in (the training ones then cut episodes shorter)."""
+    dock = args.env_id == DOCK_ENV_ID
+    kwargs = {"collision_penalty": args.collision_penalty} if dock else {}
+    if args.detector == "model":
+        kwargs["detector_kwargs"] = {"checkpoint": str(args.detector_checkpoint)}
+    return EnvConfig(
+        env_id=args.env_id,
+        num_envs=args.num_envs,
+        obstacles=args.obstacles,
+        detector=args.detector,
+        discrete=args.discrete,
+        control_mode=control_mode,
+        detection_memory=args.detection_memory,
+        laser_memory=args.laser_memory,
+        shield=args.shield,
+        reward_mode="normalized_dense" if args.reward == "shaped" else "sparse",
+        sim_backend=args.sim_backend,
+        env_kwargs=kwargs | args.env_kwargs,
+    )
 
 
 def main(args: Args) -> dict:
@@ -252,6 +281,10 @@ def main(args: Args) -> dict:
         raise SystemExit(f"--near-range-m must be >= 0, got {args.near_range_m}")
     if args.laser_memory and args.near_range_m <= 0:
         raise SystemExit("--laser-memory feeds the proximity branch: it needs --near-range-m")
+    if args.detector_checkpoint != SHIPPED_DETECTOR and args.detector != "model":
+        raise SystemExit("--detector-checkpoint is the model detector's: it needs --detector model")
+    if args.detector == "model" and not args.detector_checkpoint.is_file():
+        raise SystemExit(f"--detector-checkpoint: no detector at {args.detector_checkpoint}")
     dock = args.env_id == DOCK_ENV_ID
     if not dock:
         for name, off in DOCK_ONLY_ARGS.items():
@@ -299,21 +332,7 @@ def main(args: Args) -> dict:
                 "--bc-demos were recorded with other observations: "
                 + recorded.differences(replace(wanted, discrete=False))
             )
-    config = EnvConfig(
-        env_id=args.env_id,
-        num_envs=args.num_envs,
-        obstacles=args.obstacles,
-        detector=args.detector,
-        discrete=args.discrete,
-        control_mode=control_mode,
-        detection_memory=args.detection_memory,
-        laser_memory=args.laser_memory,
-        shield=args.shield,
-        reward_mode="normalized_dense" if args.reward == "shaped" else "sparse",
-        sim_backend=args.sim_backend,
-        env_kwargs=({"collision_penalty": args.collision_penalty} if dock else {})
-        | args.env_kwargs,
-    )
+    config = env_config(args, control_mode)
     train_kwargs = (
         {"max_episode_steps": args.train_episode_steps} if dock else {}
     ) | config.env_kwargs
@@ -571,7 +590,7 @@ def main(args: Args) -> dict:
             ckpt_path,
             dict(
                 agent=agent.state_dict(),
-                optimizer=optimizer.state_dict(),
+                optimizer=compact_optimizer_state(optimizer.state_dict()),
                 iteration=iteration + 1,
                 global_step=global_step,
                 torch_rng=torch.get_rng_state(),

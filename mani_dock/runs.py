@@ -107,6 +107,23 @@ def atomic_write(path: Path) -> Iterator[Path]:
         tmp.unlink(missing_ok=True)
 
 
+def compact_optimizer_state(state: dict) -> dict:
+    """An optimizer's `state_dict()` with its per-weight moments in bfloat16 and its step counts
+    exact: the paper's network's resume checkpoint then stays under git's 20 MB file limit, so a
+    run can go on on the next machine. `load_state_dict` casts them back to the weights' dtype."""
+
+    def compact(key: str, value: Any) -> Any:
+        if key != "step" and torch.is_tensor(value) and value.is_floating_point():
+            return value.to(torch.bfloat16)
+        return value
+
+    per_weight = {
+        index: {key: compact(key, value) for key, value in moments.items()}
+        for index, moments in state["state"].items()
+    }
+    return {**state, "state": per_weight}
+
+
 def save_atomic(path: Path, payload: dict) -> None:
     """torch.save, atomically."""
     with atomic_write(path) as tmp:

@@ -7,7 +7,7 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from mani_dock.ppo import main
+from mani_dock.ppo import Args, env_config, main
 
 
 def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
@@ -74,7 +74,19 @@ def test_ppo_rejects_bad_options(tmp_path, ppo_args):
         main(ppo_args(tmp_path, learning_rate=-1.0))
     with pytest.raises(SystemExit, match="--gamma"):
         main(ppo_args(tmp_path, gamma=1.5))
+    with pytest.raises(SystemExit, match="it needs --detector model"):
+        main(ppo_args(tmp_path, detector_checkpoint=Path("models/detector_240.pt")))
+    with pytest.raises(SystemExit, match="no detector at"):
+        main(ppo_args(tmp_path, detector="model", detector_checkpoint=tmp_path / "none.pt"))
     assert not (tmp_path / "tiny").exists()  # refused before any work
+
+
+def test_the_training_envs_run_the_chosen_detector():
+    fast = Path("models/detector_240.pt")
+    config = env_config(Args(detector="model", detector_checkpoint=fast), "pd_base_vel_tilt_pos")
+    assert config.detector == "model"
+    assert config.env_kwargs["detector_kwargs"] == {"checkpoint": str(fast)}
+    assert "detector_kwargs" not in env_config(Args(), "pd_base_vel_tilt_pos").env_kwargs
 
 
 @pytest.fixture(scope="module")
