@@ -50,7 +50,6 @@ from mani_dock.learning.policies import (
     policy_payload,
     saved_near_range,
 )
-from mani_dock.paths import SHIPPED_DETECTOR
 from mani_dock.runs import (
     arg_strings,
     check_resumed_options,
@@ -86,9 +85,9 @@ class Args:
     --obstacles and the start curriculum"""
     detector: str = "oracle"
     """who finds the pattern for the reward and the observation"""
-    detector_checkpoint: Path = SHIPPED_DETECTOR
-    """with --detector model, the detector that runs in the training envs (models/detector_240.pt
-    costs a third of the shipped one's time per frame)"""
+    detector_checkpoint: Path | None = None
+    """with --detector model, the detector that runs in the training envs (None: the shipped
+    models/detector.pt; models/detector_240.pt costs a third of its time per frame)"""
     discrete: bool = False
     """the paper's discrete actions instead of continuous [v, omega, tilt]"""
     detection_memory: bool = True
@@ -166,7 +165,7 @@ DOCK_ONLY_ARGS = dict(
     obstacle_envs=None,
     obstacle_curriculum=False,
     detector="oracle",
-    detector_checkpoint=SHIPPED_DETECTOR,
+    detector_checkpoint=None,
     discrete=False,
     detection_memory=False,
     near_range_m=0.0,
@@ -216,7 +215,7 @@ def env_config(args: Args, control_mode: str) -> EnvConfig:
     """The envs a run trains and evaluates in (the training ones then cut episodes shorter)."""
     dock = args.env_id == DOCK_ENV_ID
     kwargs = {"collision_penalty": args.collision_penalty} if dock else {}
-    if args.detector == "model":
+    if args.detector_checkpoint is not None:
         kwargs["detector_kwargs"] = {"checkpoint": str(args.detector_checkpoint)}
     return EnvConfig(
         env_id=args.env_id,
@@ -281,10 +280,13 @@ def main(args: Args) -> dict:
         raise SystemExit(f"--near-range-m must be >= 0, got {args.near_range_m}")
     if args.laser_memory and args.near_range_m <= 0:
         raise SystemExit("--laser-memory feeds the proximity branch: it needs --near-range-m")
-    if args.detector_checkpoint != SHIPPED_DETECTOR and args.detector != "model":
-        raise SystemExit("--detector-checkpoint is the model detector's: it needs --detector model")
-    if args.detector == "model" and not args.detector_checkpoint.is_file():
-        raise SystemExit(f"--detector-checkpoint: no detector at {args.detector_checkpoint}")
+    if args.detector_checkpoint is not None:
+        if args.detector != "model":
+            raise SystemExit(
+                "--detector-checkpoint is the model detector's: it needs --detector model"
+            )
+        if not args.detector_checkpoint.is_file():
+            raise SystemExit(f"--detector-checkpoint: no detector at {args.detector_checkpoint}")
     dock = args.env_id == DOCK_ENV_ID
     if not dock:
         for name, off in DOCK_ONLY_ARGS.items():
