@@ -1,0 +1,55 @@
+"""scripts/success_by_start.py: docking and crash shares by the start's geometry."""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+spec = importlib.util.spec_from_file_location(
+    "success_by_start", ROOT / "scripts/success_by_start.py"
+)
+success_by_start = importlib.util.module_from_spec(spec)
+sys.modules["success_by_start"] = success_by_start  # its dataclass looks itself up there
+spec.loader.exec_module(success_by_start)
+
+
+def task(bearing: float, success: bool, collision: bool = False) -> dict:
+    return dict(
+        initial_bearing_deg=bearing,
+        initial_heading_offset_deg=0.0,
+        initial_distance_m=2.0,
+        success=success,
+        collision=collision,
+        time_s=5.0,
+    )
+
+
+def test_bins_count_both_sides_of_the_docking_line_and_the_upper_edge():
+    rows = [
+        task(-10, True),
+        task(12, False, collision=True),
+        task(-40, False, collision=True),
+        task(45, True),  # on the last edge: the last bin
+        task(20, True),
+    ]
+    near, middle, far = success_by_start.rates_by_bin(rows, "initial_bearing_deg", (0, 15, 30, 45))
+    assert (near["tasks"], near["docked"], near["crashed"]) == (2, 0.5, 0.5)
+    assert (middle["tasks"], middle["docked"], middle["crashed"]) == (1, 1.0, 0.0)
+    assert (far["tasks"], far["docked"], far["crashed"]) == (2, 0.5, 0.5)
+
+
+def test_an_empty_bin_has_no_rates_and_the_summary_has_the_speed_of_docked_tasks():
+    rows = [task(5, True), task(6, False)]
+    s = success_by_start.summary(rows)
+    assert s["tasks"] == 2 and s["docked"] == 0.5
+    assert s["median_docked_speed_m_s"] == pytest.approx(2.0 / 5.0)
+    assert s["initial_bearing_deg"][2] == dict(
+        low=30.0, high=45.0, tasks=0, docked=None, crashed=None
+    )
+
+
+def test_a_folder_without_episodes_is_refused(tmp_path):
+    with pytest.raises(SystemExit, match="holds no episodes"):
+        success_by_start.main(success_by_start.Args(folders=(tmp_path,)))
