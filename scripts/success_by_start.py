@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import tyro
 
-from mani_dock.learning.evaluation import read_episodes
+from mani_dock.learning.evaluation import bin_index, read_episodes
 
 BINS = {
     "initial_bearing_deg": (0.0, 15.0, 30.0, 45.0),  # |deg| off the docking line
@@ -27,21 +27,20 @@ BINS = {
 
 
 def rates_by_bin(rows: list[dict], key: str, edges: tuple[float, ...]) -> list[dict]:
-    """Docked and crashed shares per bin of |row[key]|; the last bin holds its upper edge."""
-    out = []
-    for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
-        last = i == len(edges) - 2
-        cell = [r for r in rows if lo <= abs(r[key]) < hi or (last and abs(r[key]) >= hi)]
-        out.append(
-            dict(
-                low=lo,
-                high=hi,
-                tasks=len(cell),
-                docked=sum(bool(r["success"]) for r in cell) / len(cell) if cell else None,
-                crashed=sum(bool(r["collision"]) for r in cell) / len(cell) if cell else None,
-            )
+    """Docked and crashed shares per bin of |row[key]|; values past the edges go to the end bins."""
+    cells: list[list[dict]] = [[] for _ in edges[:-1]]
+    for r in rows:
+        cells[bin_index(edges, abs(r[key]))].append(r)
+    return [
+        dict(
+            low=lo,
+            high=hi,
+            tasks=len(cell),
+            docked=sum(bool(r["success"]) for r in cell) / len(cell) if cell else None,
+            crashed=sum(bool(r["collision"]) for r in cell) / len(cell) if cell else None,
         )
-    return out
+        for lo, hi, cell in zip(edges[:-1], edges[1:], cells, strict=True)
+    ]
 
 
 def summary(rows: list[dict]) -> dict:

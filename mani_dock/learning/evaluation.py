@@ -79,7 +79,8 @@ def summarize(rows: list[dict]) -> dict:
     )
 
 
-def _bin(edges: tuple[float, ...], value: float) -> int:
+def bin_index(edges: tuple[float, ...], value: float) -> int:
+    """The bin of `value` between `edges`; values past the outer edges go to the end bins."""
     return int(np.clip(np.searchsorted(edges, value, "right") - 1, 0, len(edges) - 2))
 
 
@@ -93,8 +94,8 @@ def success_grid(
     nd, nh = len(distance_edges) - 1, len(heading_edges) - 1
     hits, count = np.zeros((nd, nh)), np.zeros((nd, nh), int)
     for r in rows:
-        i = _bin(distance_edges, r["initial_distance_m"])
-        j = _bin(heading_edges, r["initial_heading_offset_deg"])
+        i = bin_index(distance_edges, r["initial_distance_m"])
+        j = bin_index(heading_edges, r["initial_heading_offset_deg"])
         count[i, j] += 1
         hits[i, j] += bool(r["success"])
     with np.errstate(invalid="ignore", divide="ignore"):
