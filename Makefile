@@ -54,13 +54,15 @@ baselines: setup $(DEMOS)
 			--out runs/$$run/eval_obstacles2 || exit 1; \
 	done
 
-# The shipped product: noisy-expert demonstrations with the laser's memory of the last 3 s in
+# The deployed system: noisy-expert demonstrations with the laser's memory of the last 3 s in
 # the state, 300 obstacle-free and 375 with 2 obstacles (~35 min side by side); behaviour cloning
 # into the paper's network, which also reads the laser's proximity within 1.5 m, the steps that
-# close drawn 4x as often (~15 min: `models/bc_sd.pt`); then BC, then PPO: PPO on the shaped
-# reward through the laser shield, two obstacles, a crash costing as much as a docking gives,
-# started from that clone (its critic fitted alone for 10 iterations) with the BC loss kept
-# (~1.5 h: `models/ppo_shield.pt`), and the evaluation through the shield on 100 tasks.
+# close drawn 4x as often (~15 min: `models/bc_sd.pt`, deployed through the laser shield), and its
+# evaluation through the shield on 100 tasks with the shipped detector in the loop. Then the PPO
+# step that did not help: PPO on the shaped reward through the shield, two obstacles, a crash
+# costing as much as a docking gives, started from that clone (its critic fitted alone for 10
+# iterations) with the BC loss kept (~1.5 h: `models/ppo_shield.pt`), evaluated the same way
+# (each evaluation into its run folder).
 SD_DEMOS := data/demos/sd_free.npz
 SD_DEMOS_OBSTACLES := data/demos/sd_obstacles2.npz data/demos/sd_obstacles2_b.npz
 RECORD := $(EXPERT) --laser-memory
@@ -82,13 +84,15 @@ $(BC)/done: $(SD_DEMOS) $(SD_DEMOS_OBSTACLES)
 	touch $@
 
 train-shield: setup $(BC)/done
+	$(PY) -m mani_dock.evaluate --checkpoint $(BC)/policy.pt --episodes 100 --seed 100000 \
+		--detector model --shield --out $(BC)/eval_shield
 	$(PY) -m mani_dock.ppo --exp-name $(notdir $(RUN)) --laser-memory \
 		--near-range-m 1.5 --obstacles 2 --critic-warmup-iters 10 --collision-penalty 1.0 \
 		--bc-demos $(SD_DEMOS) --bc-coef 0.5 --no-curriculum --shield \
 		--learning-rate 1e-4 --train-episode-steps 500 --total-timesteps 120000 --eval-every 30 \
 		--eval-episodes 8 $(if $(wildcard $(RUN)/ckpt.pt),--resume,--init-from $(BC)/policy.pt)
 	$(PY) -m mani_dock.evaluate --checkpoint $(RUN)/policy.pt --episodes 100 --seed 100000 \
-		--shield --out results/eval/make_train_shield
+		--detector model --shield --out $(RUN)/eval_shield
 
 bench: setup
 	$(PY) scripts/bench_env.py
