@@ -285,14 +285,22 @@ def _evaluate(args: Args, policy, out: Path) -> dict:
     if kept:  # the folder's summary and heatmap stay those of all its tasks
         print(f"the first {len(rows)} tasks of {len(rows) + kept} on file; {out}/summary.json kept")
     else:
-        title = (
-            f"{args.policy} ({config['detector']}), {args.obstacles} obstacles: "
-            f"{100 * summary['success_rate']:.1f}% of {len(rows)} tasks"
-        )
+        title = heatmap_title(args, config["detector"], summary["success_rate"], len(rows))
         plot_heatmap(rows, out / "heatmap.png", title)
         write_json_atomic(out / "summary.json", summary)
     print(json.dumps(summary))
     return summary
+
+
+def heatmap_title(args: Args, detector: str, success_rate: float, tasks: int) -> str:
+    """Fig. 6's title: the policy (its file, for a trained one), the shield, the detector in
+    the loop, the scenario and the docking rate."""
+    who = str(args.checkpoint) if args.policy == "ppo" and args.checkpoint else args.policy
+    shield = " through the shield" if args.shield else ""
+    return (
+        f"{who}{shield}, {detector} detector, {args.obstacles} obstacles: "
+        f"{100 * success_rate:.1f}% of {tasks} tasks"
+    )
 
 
 def _run_tasks(args: Args, policy, out: Path, detector: str, todo: list[int]):

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mani_dock.evaluate import Args, main, parse_shield_entry, shield_entry
+from mani_dock.evaluate import Args, heatmap_title, main, parse_shield_entry, shield_entry
 from mani_dock.learning.evaluation import (
     EPISODE_FIELDS,
     read_episodes,
@@ -184,6 +184,14 @@ def test_a_shielded_evaluation_is_its_own_evaluation(tmp_path):
         main(Args(**base))
     with pytest.raises(SystemExit, match="another evaluation"):
         main(Args(**base, shield=True, shield_margin=0.05))
+
+
+def test_the_heatmap_names_the_policy_file_and_the_shield():
+    shielded = Args(checkpoint=Path("models/bc_sd.pt"), shield=True, obstacles=2)
+    assert heatmap_title(shielded, "model", 0.974, 500) == (
+        "models/bc_sd.pt through the shield, model detector, 2 obstacles: 97.4% of 500 tasks"
+    )
+    assert heatmap_title(Args(policy="expert"), "oracle", 1.0, 3).startswith("expert, oracle")
 
 
 def test_the_shield_entry_reads_back_as_written():
