@@ -143,7 +143,10 @@ def main(args: Args) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (left, middle, right, seen) = plt.subplots(1, 4, figsize=(21, 4))
+    # the fifth panel holds one legend for all four: a legend in each covered the curves
+    fig, (left, middle, right, seen, key) = plt.subplots(
+        1, 5, figsize=(24, 4), width_ratios=(1, 1, 1, 1, 0.7)
+    )
     for label, c in curves.items():
         left.plot(np.asarray(c["steps"]) / 1000, c["score"], marker=".", label=label)
         (line,) = middle.plot(np.asarray(c["docked_steps"]) / 1000, c["docked"], ".-", label=label)
@@ -166,7 +169,8 @@ def main(args: Args) -> dict:
     seen.set_ylim(-0.02, 1.02)
     for ax in (left, middle, right, seen):
         ax.grid(alpha=0.3)
-        ax.legend()
+    key.axis("off")
+    key.legend(*middle.get_legend_handles_labels(), loc="center left", fontsize=10)
     save_figure(fig, args.out)
     summary = dict(out=str(args.out), window=args.window, curves=curves)
     print(json.dumps(summary))
