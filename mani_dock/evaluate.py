@@ -294,11 +294,16 @@ def _evaluate(args: Args, policy, out: Path) -> dict:
 
 def heatmap_title(args: Args, detector: str, success_rate: float, tasks: int) -> str:
     """Fig. 6's title: the policy (its file, for a trained one), the shield, the detector in
-    the loop, the scenario and the docking rate."""
+    the loop (its score threshold, where not the shipped one), the odometry's drift (where
+    any), the scenario and the docking rate."""
     who = str(args.checkpoint) if args.policy == "ppo" and args.checkpoint else args.policy
     shield = " through the shield" if args.shield else ""
+    if detector == "model" and args.detector_threshold != SCORE_THRESHOLD:
+        detector = f"{detector} (score {args.detector_threshold:g})"
+    distance, turn = args.odometry_noise
+    drift = f", odometry drift {distance:g} m/m {turn:g} rad/rad" if distance or turn else ""
     return (
-        f"{who}{shield}, {detector} detector, {args.obstacles} obstacles: "
+        f"{who}{shield}, {detector} detector{drift}, {args.obstacles} obstacles: "
         f"{100 * success_rate:.1f}% of {tasks} tasks"
     )
 

@@ -194,6 +194,17 @@ def test_the_heatmap_names_the_policy_file_and_the_shield():
     assert heatmap_title(Args(policy="expert"), "oracle", 1.0, 3).startswith("expert, oracle")
 
 
+def test_the_heatmap_names_a_threshold_and_a_drift_that_are_not_the_defaults():
+    """Folders that differ only by the detector's threshold or the odometry read apart."""
+    low = Args(checkpoint=Path("models/ppo_shield.pt"), detector_threshold=0.5)
+    assert "model (score 0.5) detector," in heatmap_title(low, "model", 0.958, 500)
+    shipped = heatmap_title(Args(checkpoint=Path("models/ppo_shield.pt")), "model", 0.9, 5)
+    assert "score" not in shipped and "odometry" not in shipped
+    drifting = Args(checkpoint=Path("models/ppo_shield.pt"), odometry_noise=(0.02, 0.0175))
+    title = heatmap_title(drifting, "oracle", 0.94, 200)
+    assert "oracle detector, odometry drift 0.02 m/m 0.0175 rad/rad, 0 obstacles" in title
+
+
 def test_the_shield_entry_reads_back_as_written():
     for margin in (0.01, 0.05):
         assert parse_shield_entry(shield_entry(margin)) == (True, margin)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import math
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -121,7 +122,7 @@ def plot_heatmap(rows: list[dict], path: Path, title: str) -> None:
     ax.set_yticks(np.arange(len(DISTANCE_EDGES)) - 0.5, [f"{e:.1f}" for e in DISTANCE_EDGES])
     ax.set_xlabel("initial heading offset to the station (deg)")
     ax.set_ylabel("initial distance to the station (m)")
-    ax.set_title(title, fontsize=9)
+    ax.set_title(textwrap.fill(title, 80), fontsize=9)  # a long title wraps, never clips
     fig.colorbar(image, ax=ax, label="docking success (%)")
     save_figure(fig, path)
 
