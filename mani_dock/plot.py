@@ -17,6 +17,7 @@ machine beside new ones:
 from __future__ import annotations
 
 import json
+import logging
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,6 +55,8 @@ def read_scalars(run: Path, tag: str) -> tuple[np.ndarray, np.ndarray]:
         raise SystemExit(f"{run} has no TensorBoard event files")
     # One accumulator over the folder: a resumed run's writer (purge_step) drops what the
     # killed one logged past its last checkpoint, so those episodes are not counted twice.
+    # That drop is the intent, so TensorBoard's warning about it, once per tag read, is noise.
+    logging.getLogger("tensorboard").setLevel(logging.ERROR)
     acc = EventAccumulator(str(run), size_guidance={"scalars": 0})
     acc.Reload()
     if tag not in acc.Tags()["scalars"]:

@@ -41,9 +41,9 @@ def test_plot_reads_runs(tmp_path, capsys):
         main(Args(runs=[tmp_path / "missing"], out=out))
 
 
-def test_a_resumed_run_counts_the_episodes_after_its_checkpoint_once(tmp_path):
+def test_a_resumed_run_counts_the_episodes_after_its_checkpoint_once(tmp_path, caplog):
     """Killed at step 12k with its checkpoint at 10k: the resumed writer (purge_step=10k)
-    logs 10k-20k again, and only those count."""
+    logs 10k-20k again, and only those count, without TensorBoard's warning of the drop."""
     killed = SummaryWriter(str(tmp_path), filename_suffix=".a")
     for step in range(0, 12_000, 1000):
         killed.add_scalar("train/success_once", 0.0, step)
@@ -55,6 +55,7 @@ def test_a_resumed_run_counts_the_episodes_after_its_checkpoint_once(tmp_path):
     steps, values = read_scalars(tmp_path, "train/success_once")
     assert steps.tolist() == list(range(0, 20_000, 1000))
     assert values.tolist() == [0.0] * 10 + [1.0] * 10
+    assert not [r for r in caplog.records if "Purging" in r.getMessage()]
 
 
 def test_plot_draws_earlier_curves_beside_runs(tmp_path, capsys):
