@@ -89,6 +89,21 @@ def test_the_training_envs_run_the_chosen_detector():
     assert "detector_kwargs" not in env_config(Args(), "pd_base_vel_tilt_pos").env_kwargs
 
 
+def test_ppo_trains_the_papers_discrete_actions_on_cpu_envs(tmp_path, ppo_args):
+    """The CPU workers' envs expose the discrete wrapper's space, not the base env's box."""
+    from mani_dock.evaluate import Args as EvalArgs
+    from mani_dock.evaluate import main as evaluate
+
+    main(ppo_args(tmp_path, discrete=True, eval_every=0, total_timesteps=16))
+    policy = tmp_path / "tiny" / "policy.pt"
+    state = torch.load(policy, weights_only=True)
+    assert state["agent"]["actor.weight"].shape[0] == 9  # 3 branches of 3 choices
+    summary = evaluate(
+        EvalArgs(checkpoint=policy, episodes=1, time_limit_s=1.0, out=tmp_path / "e")
+    )
+    assert summary["episodes"] == 1
+
+
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
     from mani_dock.expert import Args as ExpertArgs

@@ -159,7 +159,10 @@ def _cpu_env(config: EnvConfig):
         if config.worker_threads and multiprocessing.parent_process() is not None:
             torch.set_num_threads(config.worker_threads)
 
-        return CPUGymWrapper(make_dock_env(config), record_metrics=True)
+        env = CPUGymWrapper(make_dock_env(config), record_metrics=True)
+        if config.discrete:  # CPUGymWrapper reads the base env's (continuous) space
+            env.action_space = env.env.get_wrapper_attr("single_action_space")
+        return env
 
     return thunk
 
