@@ -160,8 +160,9 @@ def _cpu_env(config: EnvConfig):
             torch.set_num_threads(config.worker_threads)
 
         env = CPUGymWrapper(make_dock_env(config), record_metrics=True)
-        if config.discrete:  # CPUGymWrapper reads the base env's (continuous) space
-            env.action_space = env.env.get_wrapper_attr("single_action_space")
+        # the outermost wrapper's space, as ManiSkillVectorEnv reads it (CPUGymWrapper reads the
+        # base env's, which is the continuous box under DiscreteDockActions)
+        env.action_space = env.env.get_wrapper_attr("single_action_space")
         return env
 
     return thunk
