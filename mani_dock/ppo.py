@@ -34,7 +34,11 @@ from tqdm import tqdm
 
 from mani_dock.learning.advantages import gae
 from mani_dock.learning.agent import DockingAgent
-from mani_dock.learning.curriculum import ObstacleCurriculum, StartCurriculum
+from mani_dock.learning.curriculum import (
+    FailureWeightedStarts,
+    ObstacleCurriculum,
+    StartCurriculum,
+)
 from mani_dock.learning.demos import load_demos, to_branches
 from mani_dock.learning.envs import (
     DOCK_ENV_ID,
@@ -153,6 +157,10 @@ class Args:
     curriculum: bool = True
     """start training episodes close to and facing the station, widening to the full start
     region as the policy docks (mani_dock.learning.curriculum); evaluation uses the full one"""
+    failure_weighted_starts: bool = False
+    """once the curriculum reaches the full region, draw training starts more often from the
+    region's cells (distance x bearing) the policy fails from
+    (mani_dock.learning.curriculum.FailureWeightedStarts); needs the curriculum"""
     train_episode_steps: int = 300
     """step limit of training episodes (evaluation keeps the paper's 1000 steps = 100 s)"""
     env_kwargs: dict[str, int] = field(default_factory=dict)
@@ -173,6 +181,7 @@ DOCK_ONLY_ARGS = dict(
     shield=False,
     collision_penalty=0.1,
     curriculum=False,
+    failure_weighted_starts=False,
     train_episode_steps=300,
 )
 
@@ -272,6 +281,11 @@ def main(args: Args) -> dict:
         )
     if args.obstacle_curriculum and not (args.obstacles and args.curriculum):
         raise SystemExit("--obstacle-curriculum moves --obstacles in after the start curriculum")
+    if args.failure_weighted_starts and (args.obstacles or not args.curriculum):
+        raise SystemExit(
+            "--failure-weighted-starts take over from the start curriculum on obstacle-free "
+            "tasks: they need --curriculum and no --obstacles"
+        )
     if args.bc_coef < 0:
         raise SystemExit(f"--bc-coef must be >= 0, got {args.bc_coef}")
     if args.critic_warmup_iters < 0:
@@ -375,6 +389,7 @@ def main(args: Args) -> dict:
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
     curriculum = StartCurriculum() if args.curriculum else None
     obstacle_curriculum = ObstacleCurriculum() if args.obstacle_curriculum else None
+    starts = FailureWeightedStarts(seed=args.seed) if args.failure_weighted_starts else None
     iterations = args.total_timesteps // batch
     start_iteration, global_step = 0, 0
     if state is not None:
@@ -391,6 +406,8 @@ def main(args: Args) -> dict:
             curriculum.load_state_dict(state["curriculum"])
         if obstacle_curriculum is not None:
             obstacle_curriculum.load_state_dict(state["obstacle_curriculum"])
+        if starts is not None:
+            starts.load_state_dict(state["starts"])
         print(f"resuming {run} at iteration {start_iteration} ({global_step} steps)", flush=True)
     else:
         start_run_folder(run, args)
@@ -412,6 +429,17 @@ def main(args: Args) -> dict:
             envs.set_obstacles_enabled(enabled)
 
     place_obstacles()
+    start_cells: list[int | None] = [None] * args.num_envs  # where each env's episode began
+    next_cell: int | None = None  # where the envs' next resets begin (failure-weighted starts)
+
+    def draw_start_cell() -> None:
+        nonlocal next_cell
+        next_cell, side = starts.draw()
+        envs.set_task("set_start_ranges", **starts.ranges(next_cell, side))
+
+    if starts is not None and curriculum.level == curriculum.levels:
+        draw_start_cell()
+        start_cells = [next_cell] * args.num_envs
 
     n, t_len = args.num_envs, args.num_steps
     # what the robot saw each step, whatever the reward: the paper's phases (the pattern kept in
@@ -446,6 +474,7 @@ def main(args: Args) -> dict:
             optimizer.param_groups[0]["lr"] = args.learning_rate * (1 - iteration / iterations)
         for step in range(t_len):
             rgb_buf[step], state_buf[step], dones[step] = obs["rgb"], obs["state"], next_done
+            resets_begin_in = next_cell  # an env that ends its episode this step restarts here
             with torch.no_grad():
                 action, logp, _, value = agent.act(obs)
             actions[step], logprobs[step], values[step] = action, logp, value
@@ -478,6 +507,16 @@ def main(args: Args) -> dict:
                         place_obstacles()
                 if curriculum is not None and curriculum.record(ep["success_once"] > 0):
                     place_obstacles()
+            if starts is not None and out["episodes"]:
+                ended = torch.nonzero(next_done).flatten().tolist()
+                if len(ended) != len(out["episodes"]):
+                    raise RuntimeError(f"{len(ended)} envs ended, {len(out['episodes'])} reported")
+                for i, ep in zip(ended, out["episodes"], strict=True):
+                    if start_cells[i] is not None:
+                        starts.record(start_cells[i], ep["success_once"] > 0)
+                    start_cells[i] = resets_begin_in
+                if curriculum.level == curriculum.levels:
+                    draw_start_cell()
             global_step += n
         t_update = time.perf_counter()
         with torch.no_grad():
@@ -548,6 +587,9 @@ def main(args: Args) -> dict:
         writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], global_step)
         if curriculum is not None:
             writer.add_scalar("charts/curriculum_level", curriculum.level, global_step)
+        if starts is not None:
+            for cell, weight in enumerate(starts.weights()):
+                writer.add_scalar(f"starts/weight_cell{cell}", weight, global_step)
         if obstacle_curriculum is not None:
             level = obstacle_curriculum.level
             writer.add_scalar("charts/obstacle_curriculum_level", level, global_step)
@@ -602,6 +644,7 @@ def main(args: Args) -> dict:
                 obstacle_curriculum=(
                     obstacle_curriculum.state_dict() if obstacle_curriculum is not None else None
                 ),
+                starts=starts.state_dict() if starts is not None else None,
             ),
         )
     writer.close()

@@ -9,6 +9,7 @@ from mani_dock.learning.curriculum import (
     FULL_BEARING_DEG,
     FULL_DISTANCE,
     FULL_HEADING_DEG,
+    FailureWeightedStarts,
     ObstacleCurriculum,
     StartCurriculum,
     obstacle_offset,
@@ -91,3 +92,49 @@ def test_env_start_ranges_are_checked_before_use():
     with pytest.raises(ValueError, match="start_bearing_deg"):
         env.set_start_ranges((1.0, 3.0), (-100.0, 10.0), (-20.0, 20.0))
     assert env.start_distance == (1.0, 2.0)  # a refused call changes nothing
+
+
+def test_failure_weighted_cells_tile_the_full_region():
+    s = FailureWeightedStarts()
+    full = start_ranges(1.0)
+    cells = [s.ranges(c, side) for c in range(s.cells) for side in (1, -1)]
+    assert all(c["heading_deg"] == full["heading_deg"] for c in cells)
+    distances = sorted({c["distance"] for c in cells})
+    assert distances == [(1.0, 2.0), (2.0, 3.0), (3.0, 4.0)]
+    bearings = sorted({c["bearing_deg"] for c in cells})
+    assert bearings[0][0] == full["bearing_deg"][0] and bearings[-1][1] == full["bearing_deg"][1]
+    assert all(a[1] == b[0] for a, b in zip(bearings, bearings[1:], strict=False))  # no gaps
+    assert s.ranges(8, 1) == dict(
+        distance=(3.0, 4.0), bearing_deg=(30.0, 45.0), heading_deg=(-60.0, 60.0)
+    )
+    with pytest.raises(ValueError, match="no start cell 9"):
+        s.ranges(9, 1)
+
+
+def test_starts_fail_from_come_more_often_and_never_vanish():
+    s = FailureWeightedStarts(uniform_share=0.5, window=10)
+    assert s.weights() == pytest.approx([1 / 9] * 9)  # no episode yet: uniform
+    for cell in range(9):
+        for _ in range(10):
+            s.record(cell, docked=cell != 8)  # only the far, wide cell fails
+    w = s.weights()
+    assert sum(w) == pytest.approx(1.0)
+    assert w[8] == pytest.approx(0.5 / 9 + 0.5 * (11 / 12) / (11 / 12 + 8 / 12))
+    assert min(w[:8]) >= 0.5 / 9  # the uniform share keeps every cell drawn
+    picks = [s.draw()[0] for _ in range(2000)]
+    assert picks.count(8) / 2000 == pytest.approx(w[8], abs=0.04)
+    assert {side for _, side in (s.draw() for _ in range(50))} == {-1, 1}
+
+
+def test_failure_weighted_draws_resume_where_they_left_off():
+    a = FailureWeightedStarts(seed=3)
+    for _ in range(5):
+        a.record(a.draw()[0], docked=False)
+    b = FailureWeightedStarts(seed=3)
+    b.load_state_dict(a.state_dict())
+    assert [a.draw() for _ in range(20)] == [b.draw() for _ in range(20)]
+    assert a.state_dict() == b.state_dict()
+    with pytest.raises(ValueError, match="2 cells of outcomes for a grid of 9"):
+        b.load_state_dict(dict(draws=0, outcomes=[[], []]))
+    with pytest.raises(ValueError, match="uniform_share"):
+        FailureWeightedStarts(uniform_share=1.5)

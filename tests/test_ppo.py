@@ -46,6 +46,28 @@ def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
     assert "train_obstacles/success_once" in logged  # the cluttered env placed its obstacles
 
 
+def test_failure_weighted_starts_take_over_at_the_full_region_and_resume(tmp_path, ppo_args):
+    weighted = dict(failure_weighted_starts=True, eval_every=0)
+    main(ppo_args(tmp_path, **weighted))
+    ckpt = tmp_path / "tiny" / "ckpt.pt"
+    state = torch.load(ckpt, weights_only=True)
+    assert state["starts"]["draws"] == 0  # the curriculum has not reached the full region
+    state["curriculum"]["level"] = 10
+    torch.save(state, ckpt)
+    main(ppo_args(tmp_path, total_timesteps=96, resume=True, **weighted))
+    state = torch.load(ckpt, weights_only=True)
+    # every episode of the resumed part began in a drawn cell and is counted there; a cell is
+    # drawn at the start and after each step that ended an episode
+    events = EventAccumulator(str(tmp_path / "tiny")).Reload()
+    ended = [e for e in events.Scalars("train/success_once") if e.step >= 32]
+    assert len(ended) >= 5  # 2 envs x 32 steps of episodes of at most 6
+    assert sum(len(c) for c in state["starts"]["outcomes"]) == len(ended)
+    assert len({e.step for e in ended}) + 1 == state["starts"]["draws"]
+    assert "starts/weight_cell8" in events.Tags()["scalars"]
+    with pytest.raises(SystemExit, match="made with failure_weighted_starts=True"):
+        main(ppo_args(tmp_path, total_timesteps=128, resume=True, eval_every=0))
+
+
 def test_ppo_trains_on_another_maniskill_env(tmp_path, ppo_args):
     """ManiSkill's PPO baseline, extended: the same PPO and network on PushCube-v1's rgb."""
     with pytest.raises(SystemExit, match="--no-detection-memory"):
@@ -68,6 +90,9 @@ def test_ppo_rejects_bad_options(tmp_path, ppo_args):
         main(ppo_args(tmp_path, obstacle_envs=1))
     with pytest.raises(SystemExit, match="--obstacle-curriculum moves --obstacles"):
         main(ppo_args(tmp_path, obstacle_curriculum=True))
+    for alone in (dict(obstacles=2), dict(curriculum=False)):
+        with pytest.raises(SystemExit, match="--failure-weighted-starts take over"):
+            main(ppo_args(tmp_path, failure_weighted_starts=True, **alone))
     with pytest.raises(SystemExit, match="less than one iteration"):
         main(ppo_args(tmp_path, total_timesteps=4))
     with pytest.raises(SystemExit, match="--learning-rate must be > 0"):

@@ -1,7 +1,8 @@
 """Training curricula: a start curriculum (episodes begin close to the station and facing it,
-and the start region widens to the task's full one as the policy docks) and an obstacle
-curriculum (the cluttered tasks' obstacles stand off the straight line and move onto it as the
-policy docks past them).
+and the start region widens to the task's full one as the policy docks), failure-weighted
+starts (then, the starts it fails from come more often) and an obstacle curriculum (the
+cluttered tasks' obstacles stand off the straight line and move onto it as the policy docks
+past them).
 
 Docking rewards a 5 cm, 10 degree arrival, which random exploration from 4 m and 60 degrees off
 never finds: the untrained policy's actions dock from about 1 in 10 starts 0.3-0.5 m straight
@@ -25,6 +26,8 @@ from __future__ import annotations
 import inspect
 from collections import deque
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from mani_dock.task.dock_env import MobileDockEnv
 
@@ -138,3 +141,88 @@ class ObstacleCurriculum(Curriculum):
 
     def offset(self) -> tuple[float, float]:
         return obstacle_offset(self.fraction)
+
+
+@dataclass
+class FailureWeightedStarts:
+    """Once the start curriculum reaches the full region, where each training episode starts:
+    one cell of a grid over the region (start distance x |bearing| off the station's normal,
+    either side; the heading offset over its full range), drawn with probability
+    `uniform_share` / cells plus the rest shared in proportion to each cell's failure rate (its
+    last `window` episodes, Laplace-smoothed). The starts a policy fails from come more often,
+    as in prioritized level replay (Jiang et al., 2021); the evaluation keeps the uniform region.
+    An addition to the paper, like the start curriculum."""
+
+    distance_cells: int = 3
+    bearing_cells: int = 3
+    uniform_share: float = 0.5
+    window: int = 20
+    seed: int = 0
+    draws: int = 0
+    outcomes: list = field(default_factory=list)
+
+    def __post_init__(self):
+        if self.distance_cells < 1 or self.bearing_cells < 1 or self.window < 1:
+            raise ValueError(
+                f"failure-weighted starts need >= 1 cell each way and window >= 1, got "
+                f"{self.distance_cells}, {self.bearing_cells}, {self.window}"
+            )
+        if not 0.0 <= self.uniform_share <= 1.0:
+            raise ValueError(f"uniform_share must lie in [0, 1], got {self.uniform_share}")
+        self.outcomes = self._windows(list(self.outcomes) or [[] for _ in range(self.cells)])
+
+    def _windows(self, outcomes: list) -> list[deque]:
+        if len(outcomes) != self.cells:
+            raise ValueError(f"{len(outcomes)} cells of outcomes for a grid of {self.cells}")
+        return [deque((bool(o) for o in c), maxlen=self.window) for c in outcomes]
+
+    @property
+    def cells(self) -> int:
+        return self.distance_cells * self.bearing_cells
+
+    def failure_rates(self) -> list[float]:
+        """Each cell's (failures + 1) / (episodes + 2) over its window: 0.5 before any episode."""
+        return [(len(c) - sum(c) + 1) / (len(c) + 2) for c in self.outcomes]
+
+    def weights(self) -> list[float]:
+        """The probability of each cell (row-major: distance cells outer, bearing inner)."""
+        rates = self.failure_rates()
+        total = sum(rates)
+        return [
+            self.uniform_share / self.cells + (1.0 - self.uniform_share) * r / total for r in rates
+        ]
+
+    def ranges(self, cell: int, side: int) -> dict[str, tuple[float, float]]:
+        """The start region of `cell` on `side` (+1 or -1) of the normal, as
+        MobileDock-v1.set_start_ranges' arguments."""
+        if not 0 <= cell < self.cells or side not in (-1, 1):
+            raise ValueError(f"no start cell {cell} on side {side} of a grid of {self.cells}")
+        i, j = divmod(cell, self.bearing_cells)
+        lo, hi = FULL_DISTANCE
+        step = (hi - lo) / self.distance_cells
+        width = FULL_BEARING_DEG / self.bearing_cells
+        bearing = (j * width, (j + 1) * width)
+        return dict(
+            distance=(lo + i * step, hi if i == self.distance_cells - 1 else lo + (i + 1) * step),
+            bearing_deg=bearing if side > 0 else (-bearing[1], -bearing[0]),
+            heading_deg=(-FULL_HEADING_DEG, FULL_HEADING_DEG),
+        )
+
+    def draw(self) -> tuple[int, int]:
+        """The next (cell, side): the `draws`-th of this seed's stream, so a resumed run draws
+        what an unbroken one would."""
+        rng = np.random.default_rng([self.seed, self.draws])
+        self.draws += 1
+        cell = int(rng.choice(self.cells, p=np.asarray(self.weights())))
+        return cell, 1 if rng.random() < 0.5 else -1
+
+    def record(self, cell: int, docked: bool) -> None:
+        """Count one finished training episode that started in `cell`."""
+        self.outcomes[cell].append(bool(docked))
+
+    def state_dict(self) -> dict:
+        return dict(draws=self.draws, outcomes=[[int(o) for o in c] for c in self.outcomes])
+
+    def load_state_dict(self, state: dict) -> None:
+        self.outcomes = self._windows(state["outcomes"])
+        self.draws = int(state["draws"])
