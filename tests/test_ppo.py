@@ -68,6 +68,14 @@ def test_failure_weighted_starts_take_over_at_the_full_region_and_resume(tmp_pat
         main(ppo_args(tmp_path, total_timesteps=128, resume=True, eval_every=0))
 
 
+def test_the_same_seed_trains_the_same_policy(tmp_path, ppo_args):
+    # 6-step episodes: the envs' auto-resets, not only their first seeded ones, follow the seed
+    for name in ("a", "b"):
+        main(ppo_args(tmp_path, exp_name=name, eval_every=0))
+    a, b = (torch.load(tmp_path / name / "ckpt.pt", weights_only=True)["agent"] for name in "ab")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_ppo_trains_on_another_maniskill_env(tmp_path, ppo_args):
     """ManiSkill's PPO baseline, extended: the same PPO and network on PushCube-v1's rgb."""
     with pytest.raises(SystemExit, match="--no-detection-memory"):

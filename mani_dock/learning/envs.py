@@ -159,7 +159,11 @@ def _cpu_env(config: EnvConfig):
         if config.worker_threads and multiprocessing.parent_process() is not None:
             torch.set_num_threads(config.worker_threads)
 
-        env = CPUGymWrapper(make_dock_env(config), record_metrics=True)
+        # auto-resets draw their episode seeds from the main RNG the first seeded reset set
+        # (ManiSkill's enhanced determinism); without it they read the worker's global torch RNG,
+        # which torch seeds at random in each process, and one seed trained different policies.
+        # Not on the GPU: there a partial reset would seed every env with env 0's episode seed
+        env = CPUGymWrapper(make_dock_env(config, enhanced_determinism=True), record_metrics=True)
         # the outermost wrapper's space, as ManiSkillVectorEnv reads it (CPUGymWrapper reads the
         # base env's, which is the continuous box under DiscreteDockActions)
         env.action_space = env.env.get_wrapper_attr("single_action_space")
