@@ -1,7 +1,7 @@
 """Where a policy docks and where it fails, by the start's geometry, from `evaluate` folders.
 
     .venv/bin/python scripts/success_by_start.py results/eval/ppo_paper_model_obstacles0 \
-        results/eval/bc_sd_oracle_obstacles0 [--episodes N]
+        results/eval/bc_sd_oracle_obstacles0
 
 For each folder, the share of tasks docked (and crashed) by |bearing| off the station's normal,
 by |heading offset| and by start distance, and the median speed of the docked tasks (start
@@ -57,23 +57,14 @@ def summary(rows: list[dict]) -> dict:
 @dataclass
 class Args:
     folders: tyro.conf.Positional[tuple[Path, ...]]
-    episodes: int | None = None
-    """only each folder's first N tasks, so a partial evaluation meets the others on its tasks"""
 
 
 def main(args: Args) -> dict:
-    if args.episodes is not None and args.episodes < 1:
-        raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
     result = {}
     for folder in args.folders:
         rows = read_episodes(folder / "episodes.csv")
         if not rows:
             raise SystemExit(f"{folder} holds no episodes (a mani_dock.evaluate folder)")
-        if args.episodes is not None:
-            first = {r["episode"] for r in rows if r["episode"] < args.episodes}
-            if len(first) < args.episodes:
-                raise SystemExit(f"{folder} holds {len(first)} of its first {args.episodes} tasks")
-            rows = [r for r in rows if r["episode"] < args.episodes]
         s = result[str(folder)] = summary(rows)
         speed = s["median_docked_speed_m_s"]
         print(

@@ -53,19 +53,3 @@ def test_an_empty_bin_has_no_rates_and_the_summary_has_the_speed_of_docked_tasks
 def test_a_folder_without_episodes_is_refused(tmp_path):
     with pytest.raises(SystemExit, match="holds no episodes"):
         success_by_start.main(success_by_start.Args(folders=(tmp_path,)))
-
-
-def test_episodes_takes_each_folders_first_tasks_and_refuses_a_short_folder(tmp_path):
-    from mani_dock.learning.evaluation import write_episodes
-
-    rows = [
-        dict(task(30 + i, success=i % 2 == 0), episode=i, seed=i, obstacles_placed=0, steps=50)
-        | {"return": 1.0}
-        for i in (2, 0, 1, 3)  # a parallel evaluation's order
-    ]
-    write_episodes(tmp_path / "episodes.csv", rows)
-    args = success_by_start.Args(folders=(tmp_path,), episodes=3)
-    s = success_by_start.main(args)[str(tmp_path)]
-    assert s["tasks"] == 3 and s["docked"] == pytest.approx(2 / 3)  # tasks 0, 1, 2
-    with pytest.raises(SystemExit, match="holds 4 of its first 5 tasks"):
-        success_by_start.main(success_by_start.Args(folders=(tmp_path,), episodes=5))
