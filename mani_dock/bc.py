@@ -162,7 +162,7 @@ def main(args: Args) -> dict:
         start_epoch = state["epoch"]
         print(f"resuming {run} at epoch {start_epoch}", flush=True)
     else:
-        start_run_folder(run, args)
+        start_run_folder(run, arg_strings(args))
     writer = SummaryWriter(str(run), purge_step=start_epoch)
     saved_args = arg_strings(args)
     # the std is fitted on the held-out steps (the training ones when none are held out)

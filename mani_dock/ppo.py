@@ -54,6 +54,7 @@ from mani_dock.learning.policies import (
     policy_payload,
     saved_near_range,
 )
+from mani_dock.perception.model import SCORE_THRESHOLD
 from mani_dock.runs import (
     arg_strings,
     check_resumed_options,
@@ -220,12 +221,23 @@ def evaluate(agent: DockingAgent, env: DockVectorEnv, episodes: int, seed: int, 
     return {k: float(np.mean([r[k] for r in results[:episodes]])) for k in results[0]}
 
 
+def run_options(args: Args) -> dict[str, str]:
+    """The options saved beside a run and compared on --resume; with --detector model also the
+    score its boxes count from (a constant, not an option, but it shapes the reward)."""
+    options = arg_strings(args)
+    if args.detector == "model":
+        options["detector_threshold"] = str(SCORE_THRESHOLD)
+    return options
+
+
 def env_config(args: Args, control_mode: str) -> EnvConfig:
     """The envs a run trains and evaluates in (the training ones then cut episodes shorter)."""
     dock = args.env_id == DOCK_ENV_ID
     kwargs = {"collision_penalty": args.collision_penalty} if dock else {}
-    if args.detector_checkpoint is not None:
-        kwargs["detector_kwargs"] = {"checkpoint": str(args.detector_checkpoint)}
+    if args.detector == "model":
+        kwargs["detector_kwargs"] = {"score_threshold": SCORE_THRESHOLD}
+        if args.detector_checkpoint is not None:
+            kwargs["detector_kwargs"]["checkpoint"] = str(args.detector_checkpoint)
     return EnvConfig(
         env_id=args.env_id,
         num_envs=args.num_envs,
@@ -319,7 +331,9 @@ def main(args: Args) -> dict:
     if args.resume:  # check the run before starting any env
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
         # a key older runs lack was at its default then
-        check_resumed_options(state["args"], arg_strings(args), RESUMABLE_ARGS, arg_strings(Args()))
+        # runs from before the threshold was saved found boxes from today's score
+        older = run_options(Args()) | {"detector_threshold": str(SCORE_THRESHOLD)}
+        check_resumed_options(state["args"], run_options(args), RESUMABLE_ARGS, older)
     control_mode = resolve_control_mode(args.control_mode, args.discrete, args.env_id)
     # this run's observations and actions; the shapes come from the env once it is made
     wanted = ObsSpec(control_mode, args.discrete, args.detection_memory, args.laser_memory)
@@ -410,7 +424,7 @@ def main(args: Args) -> dict:
             starts.load_state_dict(state["starts"])
         print(f"resuming {run} at iteration {start_iteration} ({global_step} steps)", flush=True)
     else:
-        start_run_folder(run, args)
+        start_run_folder(run, run_options(args))
     writer = SummaryWriter(str(run), purge_step=global_step)
     obstacle_envs = args.num_envs if args.obstacle_envs is None else args.obstacle_envs
 
@@ -625,7 +639,7 @@ def main(args: Args) -> dict:
                 json.dumps(dict(iteration=iteration + 1, global_step=global_step, **metrics)),
                 flush=True,
             )
-        saved_args = arg_strings(args)
+        saved_args = run_options(args)
         payload = policy_payload(agent, saved_args, spec)
         save_atomic(run / "policy.pt", payload)
         if evaluated:  # the evaluated weights stay, as ManiSkill keeps ckpt_<iteration>.pt

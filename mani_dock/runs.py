@@ -71,10 +71,10 @@ def check_resumed_options(
             raise SystemExit(f"--resume: this run was made with {key}={was}, not {value}")
 
 
-def start_run_folder(run: Path, args: Any) -> None:
-    """Make a new run's folder and write its options to args.json."""
+def start_run_folder(run: Path, options: dict[str, str]) -> None:
+    """Make a new run's folder and write its options (`arg_strings`) to args.json."""
     run.mkdir(parents=True, exist_ok=True)
-    (run / "args.json").write_text(json.dumps(arg_strings(args), indent=1))
+    (run / "args.json").write_text(json.dumps(options, indent=1))
 
 
 @contextlib.contextmanager

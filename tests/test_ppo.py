@@ -7,7 +7,8 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from mani_dock.ppo import Args, env_config, main
+from mani_dock.perception.model import SCORE_THRESHOLD
+from mani_dock.ppo import Args, env_config, main, run_options
 
 
 def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
@@ -118,8 +119,24 @@ def test_the_training_envs_run_the_chosen_detector():
     fast = Path("models/detector_240.pt")
     config = env_config(Args(detector="model", detector_checkpoint=fast), "pd_base_vel_tilt_pos")
     assert config.detector == "model"
-    assert config.env_kwargs["detector_kwargs"] == {"checkpoint": str(fast)}
+    assert config.env_kwargs["detector_kwargs"] == {
+        "checkpoint": str(fast),
+        "score_threshold": SCORE_THRESHOLD,
+    }
     assert "detector_kwargs" not in env_config(Args(), "pd_base_vel_tilt_pos").env_kwargs
+
+
+def test_a_run_shaped_by_the_model_detector_keeps_its_score_threshold(tmp_path, ppo_args):
+    assert run_options(Args(detector="model"))["detector_threshold"] == str(SCORE_THRESHOLD)
+    assert "detector_threshold" not in run_options(Args())
+    # a run whose boxes counted from another score is not resumed at today's
+    args = ppo_args(tmp_path, detector="model", resume=True)
+    (tmp_path / "tiny").mkdir()
+    torch.save(
+        {"args": run_options(args) | {"detector_threshold": "0.5"}}, tmp_path / "tiny" / "ckpt.pt"
+    )
+    with pytest.raises(SystemExit, match="made with detector_threshold=0.5"):
+        main(args)
 
 
 def test_ppo_trains_the_papers_discrete_actions_on_cpu_envs(tmp_path, ppo_args):
