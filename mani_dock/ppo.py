@@ -158,6 +158,9 @@ class Args:
     curriculum: bool = True
     """start training episodes close to and facing the station, widening to the full start
     region as the policy docks (mani_dock.learning.curriculum); evaluation uses the full one"""
+    curriculum_demote_at: float = 0.0
+    """> 0: the curriculum also steps back a level when at most this share of a level's last 20
+    training episodes docked (0: it only widens)"""
     failure_weighted_starts: bool = False
     """once the curriculum reaches the full region, draw training starts more often from the
     region's cells (distance x bearing) the policy fails from
@@ -182,6 +185,7 @@ DOCK_ONLY_ARGS = dict(
     shield=False,
     collision_penalty=0.1,
     curriculum=False,
+    curriculum_demote_at=0.0,
     failure_weighted_starts=False,
     train_episode_steps=300,
 )
@@ -293,6 +297,16 @@ def main(args: Args) -> dict:
         )
     if args.obstacle_curriculum and not (args.obstacles and args.curriculum):
         raise SystemExit("--obstacle-curriculum moves --obstacles in after the start curriculum")
+    if not 0.0 <= args.curriculum_demote_at < StartCurriculum.promote_at:
+        raise SystemExit(
+            f"--curriculum-demote-at must be in [0, {StartCurriculum.promote_at}), the share that "
+            f"widens it; got {args.curriculum_demote_at}"
+        )
+    if args.curriculum_demote_at and (not args.curriculum or args.failure_weighted_starts):
+        raise SystemExit(
+            "--curriculum-demote-at steps the start curriculum back: it needs --curriculum and "
+            "no --failure-weighted-starts (they take over once the curriculum is done)"
+        )
     if args.failure_weighted_starts and (args.obstacles or not args.curriculum):
         raise SystemExit(
             "--failure-weighted-starts take over from the start curriculum on obstacle-free "
@@ -401,7 +415,7 @@ def main(args: Args) -> dict:
             )
         agent.load_state_dict(init["agent"])
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
-    curriculum = StartCurriculum() if args.curriculum else None
+    curriculum = StartCurriculum(demote_at=args.curriculum_demote_at) if args.curriculum else None
     obstacle_curriculum = ObstacleCurriculum() if args.obstacle_curriculum else None
     starts = FailureWeightedStarts(seed=args.seed) if args.failure_weighted_starts else None
     iterations = args.total_timesteps // batch

@@ -66,6 +66,22 @@ def test_promotes_only_on_a_full_window_of_successes_and_stops_at_the_top():
     assert not any(c.record(True) for _ in range(8)) and c.level == 2
 
 
+def test_demotes_on_a_full_window_of_failures_and_stops_at_the_bottom():
+    c = StartCurriculum(levels=3, promote_at=0.5, window=4, demote_at=0.25, level=2)
+    assert not any(c.record(False) for _ in range(3))  # window not full
+    assert c.record(True) and c.level == 1  # 1 of 4 docked
+    assert len(c.recent) == 0  # the level below is judged afresh
+    assert not any(c.record(d) for d in (True, False, False)) and c.record(True)
+    assert c.level == 2  # 2 of 4: promoted again
+    c = StartCurriculum(levels=3, window=4, demote_at=0.25)
+    assert not any(c.record(False) for _ in range(8)) and c.level == 0
+    # without demote_at it only widens
+    c = StartCurriculum(levels=3, window=4, level=2)
+    assert not any(c.record(False) for _ in range(8)) and c.level == 2
+    with pytest.raises(ValueError, match="demote_at"):
+        StartCurriculum(promote_at=0.5, demote_at=0.5)
+
+
 def test_state_round_trips_and_bad_states_are_refused():
     c = StartCurriculum(levels=5, window=3)
     c.level = 2

@@ -69,6 +69,20 @@ def test_failure_weighted_starts_take_over_at_the_full_region_and_resume(tmp_pat
         main(ppo_args(tmp_path, total_timesteps=128, resume=True, eval_every=0))
 
 
+def test_the_curriculum_steps_back_where_the_policy_stops_docking(tmp_path, ppo_args):
+    demoting = dict(curriculum_demote_at=0.2, eval_every=0)
+    main(ppo_args(tmp_path, **demoting))
+    ckpt = tmp_path / "tiny" / "ckpt.pt"
+    state = torch.load(ckpt, weights_only=True)
+    state["curriculum"] = dict(level=10, recent=[])
+    torch.save(state, ckpt)
+    # 6-step episodes never dock: 20 of them step the curriculum back from the full region
+    main(ppo_args(tmp_path, total_timesteps=32 + 144, resume=True, **demoting))
+    assert torch.load(ckpt, weights_only=True)["curriculum"]["level"] == 9
+    levels = EventAccumulator(str(tmp_path / "tiny")).Reload().Scalars("charts/curriculum_level")
+    assert levels[-1].value == 9
+
+
 def test_the_same_seed_trains_the_same_policy(tmp_path, ppo_args):
     # 6-step episodes: the envs' auto-resets, not only their first seeded ones, follow the seed
     for name in ("a", "b"):
@@ -102,6 +116,11 @@ def test_ppo_rejects_bad_options(tmp_path, ppo_args):
     for alone in (dict(obstacles=2), dict(curriculum=False)):
         with pytest.raises(SystemExit, match="--failure-weighted-starts take over"):
             main(ppo_args(tmp_path, failure_weighted_starts=True, **alone))
+    with pytest.raises(SystemExit, match="--curriculum-demote-at must be in"):
+        main(ppo_args(tmp_path, curriculum_demote_at=0.6))
+    for other in (dict(curriculum=False), dict(failure_weighted_starts=True)):
+        with pytest.raises(SystemExit, match="--curriculum-demote-at steps the start curriculum"):
+            main(ppo_args(tmp_path, curriculum_demote_at=0.2, **other))
     with pytest.raises(SystemExit, match="less than one iteration"):
         main(ppo_args(tmp_path, total_timesteps=4))
     with pytest.raises(SystemExit, match="--learning-rate must be > 0"):

@@ -82,11 +82,15 @@ def obstacle_offset(fraction: float) -> tuple[float, float]:
 @dataclass
 class Curriculum:
     """Moves up one of `levels` steps when `promote_at` of the last `window` training episodes
-    docked; the window restarts at each level, so a level is judged on its own episodes."""
+    docked, and, with `demote_at` > 0, down one when at most `demote_at` of them did (as
+    automatic domain randomization shrinks its bounds: a policy that stops docking gets back
+    the starts it docks from); the window restarts at each move, so a level is judged on its
+    own episodes."""
 
     levels: int = 10
     promote_at: float = 0.6
     window: int = 20
+    demote_at: float = 0.0
     level: int = 0
     recent: deque = field(default_factory=deque)
 
@@ -95,6 +99,11 @@ class Curriculum:
             raise ValueError(
                 f"curriculum needs levels >= 1, window >= 1 and promote_at in (0, 1], got "
                 f"{self.levels}, {self.window}, {self.promote_at}"
+            )
+        if not 0.0 <= self.demote_at < self.promote_at:
+            raise ValueError(
+                f"curriculum demote_at must lie in [0, promote_at={self.promote_at}), got "
+                f"{self.demote_at}"
             )
         if not 0 <= self.level <= self.levels:
             raise ValueError(f"curriculum level {self.level} is outside [0, {self.levels}]")
@@ -105,14 +114,19 @@ class Curriculum:
         return self.level / self.levels
 
     def record(self, docked: bool) -> bool:
-        """Count one finished training episode; True when this moved the curriculum up."""
+        """Count one finished training episode; True when this moved the curriculum."""
         self.recent.append(bool(docked))
-        full = len(self.recent) == self.window
-        if self.level < self.levels and full and sum(self.recent) >= self.promote_at * self.window:
+        if len(self.recent) < self.window:
+            return False
+        n_docked = sum(self.recent)
+        if self.level < self.levels and n_docked >= self.promote_at * self.window:
             self.level += 1
-            self.recent.clear()
-            return True
-        return False
+        elif self.level > 0 and self.demote_at > 0 and n_docked <= self.demote_at * self.window:
+            self.level -= 1
+        else:
+            return False
+        self.recent.clear()
+        return True
 
     def state_dict(self) -> dict:
         return dict(level=self.level, recent=[int(r) for r in self.recent])
