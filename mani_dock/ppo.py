@@ -297,11 +297,10 @@ def main(args: Args) -> dict:
         )
     if args.obstacle_curriculum and not (args.obstacles and args.curriculum):
         raise SystemExit("--obstacle-curriculum moves --obstacles in after the start curriculum")
-    if not 0.0 <= args.curriculum_demote_at < StartCurriculum.promote_at:
-        raise SystemExit(
-            f"--curriculum-demote-at must be in [0, {StartCurriculum.promote_at}), the share that "
-            f"widens it; got {args.curriculum_demote_at}"
-        )
+    try:  # the curriculum's own check, before any work
+        StartCurriculum(demote_at=args.curriculum_demote_at)
+    except ValueError as error:
+        raise SystemExit(f"--curriculum-demote-at must be in [0, promote_at): {error}") from None
     if args.curriculum_demote_at and (not args.curriculum or args.failure_weighted_starts):
         raise SystemExit(
             "--curriculum-demote-at steps the start curriculum back: it needs --curriculum and "
