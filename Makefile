@@ -17,8 +17,8 @@ lint: setup
 	$(PY) -m ruff check mani_dock tests scripts
 
 # The paper's method, the recipe: PPO on the shaped reward (eq. 3 + 1 on docking, oracle
-# detections) from random weights, no demonstrations, no shield, with a start curriculum (our
-# addition), 358k env steps (`python -m mani_dock.ppo`'s defaults: runs/ppo_paper, ~2 h on 2
+# detections) from random weights, no demonstrations, no shield, with a start curriculum that
+# widens and steps back (our addition), 358k env steps (`python -m mani_dock.ppo`'s defaults: runs/ppo_paper, ~2 h on 2
 # cores); then the paper's evaluation of the policy alone on 500 tasks per scenario with the
 # shipped detector in the loop, into the run folder. A rerun after a kill resumes the run and
 # its evaluations. Its policy ships as models/ppo_paper.pt, with its evaluations in
@@ -33,7 +33,8 @@ train: setup
 
 # The paper's two baselines, the same recipe on the sparse reward: plain PPO, and PPO + BC on
 # 300 noisy-expert (DART) demonstrations of the training scenario; then Fig. 5 of the three
-# runs and the baselines' evaluations as `make train`'s, into their run folders.
+# runs and the baselines' evaluations as `make train`'s, into their run folders. Their shipped
+# runs predate the curriculum's stepping back, so they keep it off (--curriculum-demote-at 0).
 DEMOS := data/demos/expert.npz
 EXPERT := $(PY) -m mani_dock.expert --action-noise 0.3 --detection-memory
 
@@ -41,9 +42,11 @@ $(DEMOS): | setup
 	$(EXPERT) --episodes 300 --seed 60000 --record $@
 
 baselines: setup $(DEMOS)
-	$(PY) -m mani_dock.ppo --no-capture-video --reward sparse --exp-name ppo_sparse \
+	$(PY) -m mani_dock.ppo --no-capture-video --reward sparse --curriculum-demote-at 0 \
+		--exp-name ppo_sparse \
 		$(if $(wildcard runs/ppo_sparse/ckpt.pt),--resume,)
-	$(PY) -m mani_dock.ppo --no-capture-video --reward sparse --exp-name ppo_bc \
+	$(PY) -m mani_dock.ppo --no-capture-video --reward sparse --curriculum-demote-at 0 \
+		--exp-name ppo_bc \
 		--bc-demos $(DEMOS) --bc-coef 0.5 $(if $(wildcard runs/ppo_bc/ckpt.pt),--resume,)
 	$(PY) -m mani_dock.plot runs/ppo_sparse runs/ppo_bc $(PAPER) \
 		--labels "PPO (sparse)" "PPO + BC (sparse)" "PPO + extrinsic rewards (the paper's method)" \

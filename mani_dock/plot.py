@@ -12,6 +12,8 @@ That JSON can be read back (`--curves-from`) to draw runs whose logs are no long
 machine beside new ones:
 
     python -m mani_dock.plot runs/ppo_bc --curves-from results/fig5_bc.json --out fig5.png
+
+`--drop LABEL` leaves one of those curves out, e.g. to draw a run again under its label.
 """
 
 from __future__ import annotations
@@ -92,6 +94,8 @@ class Args:
     """legend names, one per run (default: the folder names)"""
     curves_from: list[Path] = field(default_factory=list)
     """earlier outputs of this command (its printed JSON): their curves are drawn first"""
+    drop: list[str] = field(default_factory=list)
+    """labels of --curves-from curves to leave out (e.g. a run drawn again under its label)"""
     window: int = 10_000
     """environment steps per point (the paper's 10k)"""
     out: Path = Path("results/fig5.png")
@@ -121,6 +125,10 @@ def main(args: Args) -> dict:
     labels = args.labels or [Path(r).name for r in args.runs]
     curves = {}
     earlier = [read_curves(path, args.window) for path in args.curves_from]
+    unknown = set(args.drop) - {label for c in earlier for label in c}
+    if unknown:
+        raise SystemExit(f"--drop {sorted(unknown)}: no such curve in --curves-from")
+    earlier = [{k: v for k, v in c.items() if k not in args.drop} for c in earlier]
     names = [label for c in earlier for label in c] + labels
     if len(set(names)) != len(names):
         raise SystemExit(f"two curves have one label: {sorted(names)}")

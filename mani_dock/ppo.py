@@ -158,9 +158,9 @@ class Args:
     curriculum: bool = True
     """start training episodes close to and facing the station, widening to the full start
     region as the policy docks (mani_dock.learning.curriculum); evaluation uses the full one"""
-    curriculum_demote_at: float = 0.0
-    """> 0: the curriculum also steps back a level when at most this share of a level's last 20
-    training episodes docked (0: it only widens)"""
+    curriculum_demote_at: float = 0.2
+    """the curriculum also steps back a level when at most this share of a level's last 20
+    training episodes docked (0: it only widens, as runs before this default did)"""
     failure_weighted_starts: bool = False
     """once the curriculum reaches the full region, draw training starts more often from the
     region's cells (distance x bearing) the policy fails from
@@ -185,7 +185,6 @@ DOCK_ONLY_ARGS = dict(
     shield=False,
     collision_penalty=0.1,
     curriculum=False,
-    curriculum_demote_at=0.0,
     failure_weighted_starts=False,
     train_episode_steps=300,
 )
@@ -301,15 +300,15 @@ def main(args: Args) -> dict:
         StartCurriculum(demote_at=args.curriculum_demote_at)
     except ValueError as error:
         raise SystemExit(f"--curriculum-demote-at must be in [0, promote_at): {error}") from None
-    if args.curriculum_demote_at and (not args.curriculum or args.failure_weighted_starts):
-        raise SystemExit(
-            "--curriculum-demote-at steps the start curriculum back: it needs --curriculum and "
-            "no --failure-weighted-starts (they take over once the curriculum is done)"
-        )
     if args.failure_weighted_starts and (args.obstacles or not args.curriculum):
         raise SystemExit(
             "--failure-weighted-starts take over from the start curriculum on obstacle-free "
             "tasks: they need --curriculum and no --obstacles"
+        )
+    if args.curriculum_demote_at and args.failure_weighted_starts:
+        raise SystemExit(
+            "--failure-weighted-starts draw the starts once the curriculum is done, and "
+            "--curriculum-demote-at would step it back: add --curriculum-demote-at 0"
         )
     if args.bc_coef < 0:
         raise SystemExit(f"--bc-coef must be >= 0, got {args.bc_coef}")
@@ -343,9 +342,12 @@ def main(args: Args) -> dict:
     state = None
     if args.resume:  # check the run before starting any env
         state = torch.load(ckpt_path, map_location=device, weights_only=True)
-        # a key older runs lack was at its default then
-        # runs from before the threshold was saved found boxes from today's score
-        older = run_options(Args()) | {"detector_threshold": str(SCORE_THRESHOLD)}
+        # a key older runs lack was at its default then: the threshold today's, the
+        # curriculum's stepping back off
+        older = run_options(Args()) | {
+            "detector_threshold": str(SCORE_THRESHOLD),
+            "curriculum_demote_at": "0.0",
+        }
         check_resumed_options(state["args"], run_options(args), RESUMABLE_ARGS, older)
     control_mode = resolve_control_mode(args.control_mode, args.discrete, args.env_id)
     # this run's observations and actions; the shapes come from the env once it is made

@@ -77,6 +77,9 @@ def test_plot_draws_earlier_curves_beside_runs(tmp_path, capsys):
     assert list(curves) == ["old", "new"] and curves["old"] == curves["new"]
     with pytest.raises(SystemExit, match="one label"):
         plot(labels=["old"], curves_from=[first])
+    assert list(plot(labels=["old"], curves_from=[first], drop=["old"])) == ["old"]
+    with pytest.raises(SystemExit, match="no such curve"):
+        plot(curves_from=[first], drop=["other"])
     with pytest.raises(SystemExit, match="binned per 10000"):
         plot(curves_from=[first], window=5000)
     (tmp_path / "bad.json").write_text("not json")

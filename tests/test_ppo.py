@@ -48,7 +48,7 @@ def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
 
 
 def test_failure_weighted_starts_take_over_at_the_full_region_and_resume(tmp_path, ppo_args):
-    weighted = dict(failure_weighted_starts=True, eval_every=0)
+    weighted = dict(failure_weighted_starts=True, curriculum_demote_at=0.0, eval_every=0)
     main(ppo_args(tmp_path, **weighted))
     ckpt = tmp_path / "tiny" / "ckpt.pt"
     state = torch.load(ckpt, weights_only=True)
@@ -66,11 +66,15 @@ def test_failure_weighted_starts_take_over_at_the_full_region_and_resume(tmp_pat
     assert len({e.step for e in ended}) + 1 == state["starts"]["draws"]
     assert "starts/weight_cell8" in events.Tags()["scalars"]
     with pytest.raises(SystemExit, match="made with failure_weighted_starts=True"):
-        main(ppo_args(tmp_path, total_timesteps=128, resume=True, eval_every=0))
+        main(
+            ppo_args(
+                tmp_path, total_timesteps=128, resume=True, eval_every=0, curriculum_demote_at=0.0
+            )
+        )
 
 
 def test_the_curriculum_steps_back_where_the_policy_stops_docking(tmp_path, ppo_args):
-    demoting = dict(curriculum_demote_at=0.2, eval_every=0)
+    demoting = dict(eval_every=0)  # the recipe's curriculum steps back at 0.2
     main(ppo_args(tmp_path, **demoting))
     ckpt = tmp_path / "tiny" / "ckpt.pt"
     state = torch.load(ckpt, weights_only=True)
@@ -81,6 +85,13 @@ def test_the_curriculum_steps_back_where_the_policy_stops_docking(tmp_path, ppo_
     assert torch.load(ckpt, weights_only=True)["curriculum"]["level"] == 9
     levels = EventAccumulator(str(tmp_path / "tiny")).Reload().Scalars("charts/curriculum_level")
     assert levels[-1].value == 9
+    # a run saved before stepping back was the default ran without it: resuming it as today's is
+    # refused by name
+    state = torch.load(ckpt, weights_only=True)
+    del state["args"]["curriculum_demote_at"]
+    torch.save(state, ckpt)
+    with pytest.raises(SystemExit, match="curriculum_demote_at"):
+        main(ppo_args(tmp_path, total_timesteps=32 + 160, resume=True, **demoting))
 
 
 def test_the_same_seed_trains_the_same_policy(tmp_path, ppo_args):
@@ -115,12 +126,11 @@ def test_ppo_rejects_bad_options(tmp_path, ppo_args):
         main(ppo_args(tmp_path, obstacle_curriculum=True))
     for alone in (dict(obstacles=2), dict(curriculum=False)):
         with pytest.raises(SystemExit, match="--failure-weighted-starts take over"):
-            main(ppo_args(tmp_path, failure_weighted_starts=True, **alone))
+            main(ppo_args(tmp_path, failure_weighted_starts=True, curriculum_demote_at=0, **alone))
     with pytest.raises(SystemExit, match="--curriculum-demote-at must be in"):
         main(ppo_args(tmp_path, curriculum_demote_at=0.6))
-    for other in (dict(curriculum=False), dict(failure_weighted_starts=True)):
-        with pytest.raises(SystemExit, match="--curriculum-demote-at steps the start curriculum"):
-            main(ppo_args(tmp_path, curriculum_demote_at=0.2, **other))
+    with pytest.raises(SystemExit, match="would step it back: add --curriculum-demote-at 0"):
+        main(ppo_args(tmp_path, failure_weighted_starts=True))
     with pytest.raises(SystemExit, match="less than one iteration"):
         main(ppo_args(tmp_path, total_timesteps=4))
     with pytest.raises(SystemExit, match="--learning-rate must be > 0"):
