@@ -81,9 +81,13 @@ class Args:
     time_limit_s: float = 100.0
     """seconds per task (the paper's 100 s)"""
     out: Path | None = None
-    """results folder (default results/eval/<policy>_<detector>_obstacles<K>)"""
+    """results folder (default results/eval/<policy>_<detector>[_shield][_sampled]_obstacles<K>)"""
     videos: int = 0
     """record the first this many tasks as videos in OUT/videos (ManiSkill's RecordEpisode)"""
+    sample_actions: bool = False
+    """act by drawing from the trained policy's distribution, as in training (clipped to the
+    action box, seeded by the task), not by its mean; ML-Agents, which the paper trained with,
+    samples at inference unless told to be deterministic"""
     device: str = "cpu"
     workers: int = 1
     """processes running tasks side by side, one env each (task i is the same in any of them)"""
@@ -116,6 +120,7 @@ def _check(args: Args) -> Path:
     if args.policy == "ppo" and args.checkpoint is not None:
         name = f"{Path(args.checkpoint).stem}_{args.detector}"
     shield = "_shield" if args.shield else ""
+    shield += "_sampled" if args.sample_actions else ""
     return args.out or Path("results/eval") / f"{name}{shield}_obstacles{args.obstacles}"
 
 
@@ -151,6 +156,8 @@ def _config(args: Args) -> dict:
         config["detector"] = "none"
     if args.shield:  # only then: folders from before the option stay resumable
         config["shield"] = shield_entry(args.shield_margin)
+    if args.sample_actions:  # likewise
+        config["actions"] = "sampled"
     if args.checkpoint is not None:
         config["checkpoint_sha256"] = file_digest(args.checkpoint)
     if args.detector == "model":
@@ -180,6 +187,7 @@ def args_from_config(config: dict, **overrides) -> Args:
         detector_threshold=float(config.get("detector_threshold", LEGACY_SCORE_THRESHOLD)),
         shield=shield,
         shield_margin=margin,
+        sample_actions=config.get("actions") == "sampled",
         odometry_noise=tuple(json.loads(noise.replace("(", "[").replace(")", "]")))
         if noise
         else Args.odometry_noise,
@@ -216,7 +224,7 @@ def make_env(args: Args, policy, out: Path, detector: str) -> gym.Env:
 
 def run_task(env: gym.Env, policy, episode: int, seed: int) -> dict:
     obs, _ = env.reset(seed=seed)
-    policy.reset(env)
+    policy.reset(env, seed)
     u = env.unwrapped
     pose = u.agent.base_pose_2d[0].cpu().numpy()
     distance, bearing, offset = start_geometry(pose[:2], float(pose[2]), u.docked_base_xy.cpu())
@@ -244,7 +252,8 @@ def run_task(env: gym.Env, policy, episode: int, seed: int) -> dict:
 
 def main(args: Args) -> dict:
     out = _check(args)
-    policy = make_policy(args.policy, args.checkpoint, args.device)  # checks the file first
+    # checks the file first
+    policy = make_policy(args.policy, args.checkpoint, args.device, args.sample_actions)
     with folder_lock(out):
         return _evaluate(args, policy, out)
 
@@ -298,6 +307,7 @@ def heatmap_title(args: Args, detector: str, success_rate: float, tasks: int) ->
     any), the scenario and the docking rate."""
     who = str(args.checkpoint) if args.policy == "ppo" and args.checkpoint else args.policy
     shield = " through the shield" if args.shield else ""
+    shield += ", sampled actions" if args.sample_actions else ""
     if detector == "model" and args.detector_threshold != SCORE_THRESHOLD:
         detector = f"{detector} (score {args.detector_threshold:g})"
     distance, turn = args.odometry_noise
@@ -333,7 +343,7 @@ _worker: tuple = ()  # a --workers process's env, policy and first seed
 def _start_worker(args: Args, out: Path, detector: str) -> None:
     global _worker
     torch.set_num_threads(1)
-    policy = make_policy(args.policy, args.checkpoint, args.device)
+    policy = make_policy(args.policy, args.checkpoint, args.device, args.sample_actions)
     _worker = (make_env(args, policy, out, detector), policy, args.seed)
 
 

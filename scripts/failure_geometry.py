@@ -106,7 +106,7 @@ def main(args: Args) -> dict:
             f"{args.eval} ran another detector than {eval_args.detector_checkpoint}: "
             "name the one it ran with --detector-checkpoint"
         )
-    policy = make_policy("ppo", eval_args.checkpoint, "cpu")
+    policy = make_policy("ppo", eval_args.checkpoint, "cpu", eval_args.sample_actions)
     torch.set_num_threads(1)
     env = make_env(eval_args, policy, args.eval, detector)
     agent = env.unwrapped.agent
@@ -117,7 +117,7 @@ def main(args: Args) -> dict:
     rows, timeouts = [], []
     for row in failed:
         obs, _ = env.reset(seed=row["seed"])
-        policy.reset(env)
+        policy.reset(env, row["seed"])
         u = env.unwrapped
         steps, trail = 0, []
         while True:

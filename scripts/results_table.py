@@ -70,6 +70,8 @@ def command(config: dict, episodes: int, folder: str) -> str:
         parts.append("--shield")
         if args.shield_margin != default.shield_margin:
             parts.append(f"--shield-margin {args.shield_margin}")
+    if args.sample_actions:
+        parts.append("--sample-actions")
     if args.odometry_noise != default.odometry_noise:
         parts.append("--odometry-noise " + " ".join(str(v) for v in args.odometry_noise))
     parts.append(f"--workers 2 --out {folder}")

@@ -186,6 +186,24 @@ def test_a_shielded_evaluation_is_its_own_evaluation(tmp_path):
         main(Args(**base, shield=True, shield_margin=0.05))
 
 
+def test_sampled_actions_are_their_own_evaluation_and_repeat_task_by_task(tmp_path):
+    root = Path(__file__).resolve().parents[1]
+    base = dict(checkpoint=root / "models/ppo_paper.pt", episodes=2, seed=3, time_limit_s=1.0)
+    sampled = main(Args(**base, sample_actions=True, out=tmp_path / "one"))
+    assert sampled["actions"] == "sampled"
+    main(Args(**base, sample_actions=True, workers=2, out=tmp_path / "two"))
+    one = read_episodes(tmp_path / "one" / "episodes.csv")
+    two = sorted(read_episodes(tmp_path / "two" / "episodes.csv"), key=lambda r: r["episode"])
+    assert two == one  # a task's draws follow its seed, not its process
+    with pytest.raises(SystemExit, match="another evaluation"):
+        main(Args(**base, out=tmp_path / "one"))
+    by_mean = main(Args(**base, out=tmp_path / "mean"))
+    means = read_episodes(tmp_path / "mean" / "episodes.csv")
+    assert "actions" not in by_mean and [r["return"] for r in means] != [r["return"] for r in one]
+    with pytest.raises(SystemExit, match="--sample-actions draws from a trained policy"):
+        main(Args(policy="expert", sample_actions=True, out=tmp_path / "x"))
+
+
 def test_the_heatmap_names_the_policy_file_and_the_shield():
     shielded = Args(checkpoint=Path("models/bc_sd.pt"), shield=True, obstacles=2)
     assert heatmap_title(shielded, "model", 0.974, 500) == (

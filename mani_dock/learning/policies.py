@@ -65,12 +65,16 @@ def load_policy_file(path: Path, device: torch.device | str = "cpu") -> dict:
 
 
 class PPOPolicy:
-    """A trained `DockingAgent`, acting deterministically (the mean or the most likely action)."""
+    """A trained `DockingAgent`, acting deterministically (the mean or the most likely action)
+    or, with `sample`, by drawing from its distribution as in training (clipped to the action
+    box), from a generator seeded at each reset."""
 
     flat = True
     obs_mode = "rgb"
 
-    def __init__(self, path: Path, device: torch.device | str = "cpu"):
+    def __init__(self, path: Path, device: torch.device | str = "cpu", sample: bool = False):
+        self.sample = sample
+        self._rng = torch.Generator().manual_seed(0).get_state()
         self.state = load_policy_file(path, device)
         self.args = self.state["args"]
         self.spec = ObsSpec.of_saved(self.state)
@@ -102,14 +106,22 @@ class PPOPolicy:
         self.agent.load_state_dict(self.state["agent"])
         self.agent.eval()
 
-    def reset(self, env) -> None:
+    def reset(self, env, seed: int | None = None) -> None:
         if self.agent is None:
             self.build(env)
+        if seed is not None:  # the same task draws the same actions in any process
+            self._rng = torch.Generator().manual_seed(seed).get_state()
 
     @torch.no_grad()
     def act(self, obs: dict) -> torch.Tensor:
         obs = {k: torch.as_tensor(v).to(self.device) for k, v in obs.items()}
-        action = self.agent.act(obs, deterministic=True)[0]
+        if not self.sample:
+            action = self.agent.act(obs, deterministic=True)[0]
+        else:
+            with torch.random.fork_rng(devices=[]):  # its own draws, not the global stream's
+                torch.set_rng_state(self._rng)
+                action = self.agent.env_action(self.agent.act(obs)[0])
+                self._rng = torch.get_rng_state()
         return action.long() if self.discrete else action
 
 
@@ -121,7 +133,7 @@ class ExpertPolicy:
     obs_mode = "state"
     discrete = False
 
-    def reset(self, env) -> None:
+    def reset(self, env, seed: int | None = None) -> None:
         from mani_dock.expert import DockingExpert
 
         self.expert = DockingExpert(env.unwrapped)
@@ -148,7 +160,7 @@ class AlignAndDrive:
     creep_speed = 0.08
     stop_range = 0.12  # m between the base's edge and whatever the front beams see
 
-    def reset(self, env) -> None:
+    def reset(self, env, seed: int | None = None) -> None:
         u = env.unwrapped
         self.max_fill = u.max_pattern_area / (u.head_camera.width * u.head_camera.height)
         angles = u.lidar.beam_angles()
@@ -177,11 +189,13 @@ class AlignAndDrive:
         return torch.stack([v, omega, d_tilt], 1)
 
 
-def make_policy(name: str, checkpoint: Path | None, device: str = "cpu"):
+def make_policy(name: str, checkpoint: Path | None, device: str = "cpu", sample: bool = False):
+    if sample and name != "ppo":
+        raise SystemExit(f"--sample-actions draws from a trained policy: --policy ppo, not {name}")
     if name == "ppo":
         if checkpoint is None:
             raise SystemExit("--policy ppo needs --checkpoint (a policy.pt or ckpt.pt)")
-        return PPOPolicy(checkpoint, device)
+        return PPOPolicy(checkpoint, device, sample)
     if checkpoint is not None:
         raise SystemExit(f"--checkpoint is for --policy ppo, not {name}")
     if name == "expert":
