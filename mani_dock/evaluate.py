@@ -119,9 +119,8 @@ def _check(args: Args) -> Path:
     name = "expert" if args.policy == "expert" else f"{args.policy}_{args.detector}"
     if args.policy == "ppo" and args.checkpoint is not None:
         name = f"{Path(args.checkpoint).stem}_{args.detector}"
-    shield = "_shield" if args.shield else ""
-    shield += "_sampled" if args.sample_actions else ""
-    return args.out or Path("results/eval") / f"{name}{shield}_obstacles{args.obstacles}"
+    how = ("_shield" if args.shield else "") + ("_sampled" if args.sample_actions else "")
+    return args.out or Path("results/eval") / f"{name}{how}_obstacles{args.obstacles}"
 
 
 def shield_entry(margin_m: float) -> str:
@@ -306,14 +305,15 @@ def heatmap_title(args: Args, detector: str, success_rate: float, tasks: int) ->
     the loop (its score threshold, where not the shipped one), the odometry's drift (where
     any), the scenario and the docking rate."""
     who = str(args.checkpoint) if args.policy == "ppo" and args.checkpoint else args.policy
-    shield = " through the shield" if args.shield else ""
-    shield += ", sampled actions" if args.sample_actions else ""
+    how = (" through the shield" if args.shield else "") + (
+        ", sampled actions" if args.sample_actions else ""
+    )
     if detector == "model" and args.detector_threshold != SCORE_THRESHOLD:
         detector = f"{detector} (score {args.detector_threshold:g})"
     distance, turn = args.odometry_noise
     drift = f", odometry drift {distance:g} m/m {turn:g} rad/rad" if distance or turn else ""
     return (
-        f"{who}{shield}, {detector} detector{drift}, {args.obstacles} obstacles: "
+        f"{who}{how}, {detector} detector{drift}, {args.obstacles} obstacles: "
         f"{100 * success_rate:.1f}% of {tasks} tasks"
     )
 
