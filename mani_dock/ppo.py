@@ -93,6 +93,11 @@ class Args:
     detector_checkpoint: Path | None = None
     """with --detector model, the detector that runs in the training envs (None: the shipped
     models/detector.pt; models/detector_240.pt costs a third of its time per frame)"""
+    detector_miss_rate: float = 0.0
+    """with --detector oracle, drop each frame's box with this probability, for the reward and the
+    observation alike, as a learned detector misses (the shipped one, at its score of 0.8, finds
+    83 % of the frames with the pattern that the recipe's policy sees:
+    scripts/detector_agreement.py)"""
     discrete: bool = False
     """the paper's discrete actions instead of continuous [v, omega, tilt]"""
     detection_memory: bool = True
@@ -178,6 +183,7 @@ DOCK_ONLY_ARGS = dict(
     obstacle_curriculum=False,
     detector="oracle",
     detector_checkpoint=None,
+    detector_miss_rate=0.0,
     discrete=False,
     detection_memory=False,
     near_range_m=0.0,
@@ -241,6 +247,8 @@ def env_config(args: Args, control_mode: str) -> EnvConfig:
         kwargs["detector_kwargs"] = {"score_threshold": SCORE_THRESHOLD}
         if args.detector_checkpoint is not None:
             kwargs["detector_kwargs"]["checkpoint"] = str(args.detector_checkpoint)
+    if args.detector_miss_rate:
+        kwargs["detector_kwargs"] = {"miss_rate": args.detector_miss_rate}
     return EnvConfig(
         env_id=args.env_id,
         num_envs=args.num_envs,
@@ -325,6 +333,10 @@ def main(args: Args) -> dict:
             )
         if not args.detector_checkpoint.is_file():
             raise SystemExit(f"--detector-checkpoint: no detector at {args.detector_checkpoint}")
+    if not 0.0 <= args.detector_miss_rate < 1.0:
+        raise SystemExit(f"--detector-miss-rate must be in [0, 1), got {args.detector_miss_rate}")
+    if args.detector_miss_rate and args.detector != "oracle":
+        raise SystemExit("--detector-miss-rate drops the oracle's boxes: needs --detector oracle")
     dock = args.env_id == DOCK_ENV_ID
     if not dock:
         for name, off in DOCK_ONLY_ARGS.items():

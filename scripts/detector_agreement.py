@@ -10,11 +10,14 @@ so the frames include its search) for a few episodes and compares, frame by fram
 box with the oracle's (the segmentation's). One JSON line per score threshold (`--thresholds`,
 the model backend's `score_threshold`, swept over one pass): recall at IoU >= 0.5 on frames
 where the pattern is visible (>= 50 px), false alarms on frames without it, and false boxes on
-frames with it (a box at IoU < 0.1 with the pattern's); and the backend's milliseconds per frame.
+frames with it (a box at IoU < 0.1 with the pattern's); the same recall by the charging
+contacts' distance from the docking point (`--distance-edges`: where in the approach frames are
+missed); and the backend's milliseconds per frame.
 """
 
 from __future__ import annotations
 
+import bisect
 import json
 import time
 from dataclasses import dataclass, field
@@ -49,6 +52,8 @@ class Args:
     thresholds: tuple[float, ...] = ()
     """score thresholds to report (the model backend runs at the lowest); none: the boxes the
     backend finds, at its own threshold"""
+    distance_edges: tuple[float, ...] = (0.5, 1.0, 2.0)
+    """metres from the docking point that split the recall by distance"""
 
 
 def _driver(args: Args):
@@ -64,9 +69,20 @@ def _driver(args: Args):
     return env, lambda obs: obs["rgb"], lambda: policy.reset(env), policy.act
 
 
+def _distance_bins(edges: tuple[float, ...]) -> list[str]:
+    """Labels of the distance bins that `edges` split [0, inf) into, e.g. "0-0.5", "2+"."""
+    bounds = [0.0, *edges]
+    inner = [f"{lo:g}-{hi:g}" for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+    return [*inner, f"{bounds[-1]:g}+"]
+
+
 def main(args: Args) -> list[dict]:
     if not all(0.0 <= t <= 1.0 for t in args.thresholds):
         raise SystemExit(f"--thresholds must be scores in [0, 1], got {args.thresholds}")
+    if list(args.distance_edges) != sorted(set(args.distance_edges)) or any(
+        e <= 0 for e in args.distance_edges
+    ):
+        raise SystemExit(f"--distance-edges must rise and be > 0, got {args.distance_edges}")
     if args.shield and args.policy is None:
         raise SystemExit("--shield drives a --policy through the shield; the expert needs none")
     kwargs: dict = dict(args.detector_kwargs)
@@ -79,13 +95,17 @@ def main(args: Args) -> list[dict]:
     # a found box's score, 1 above every threshold where none is asked for
     cuts = args.thresholds or (0.0,)
     counts = {t: dict(hits=0, alarms=0, false_boxes=0) for t in cuts}
+    bins = _distance_bins(args.distance_edges)
+    by_distance = {t: {b: 0 for b in bins} for t in cuts}  # hits per distance bin
+    visible_by_distance = {b: 0 for b in bins}
     visible = empty = frames = 0
     seconds = 0.0
     for episode in range(args.episodes):
         obs, _ = env.reset(seed=args.seed + episode)
         reset()
         while True:
-            obs, _, terminated, truncated, _ = env.step(act(obs))
+            obs, _, terminated, truncated, info = env.step(act(obs))
+            where = bins[bisect.bisect_right(args.distance_edges, float(info["dock_distance"]))]
             oracle = u._last_detection
             t0 = time.perf_counter()
             found = backend(CameraFrame(rgb=frame_of(obs)))
@@ -96,8 +116,10 @@ def main(args: Args) -> list[dict]:
                 iou = float(box_iou(found.boxes, oracle.boxes)[0, 0]) if found.found[0] else 0.0
                 seen = bool(oracle.areas[0] >= 50)
                 visible += seen
+                visible_by_distance[where] += seen
                 for t, c in counts.items():
                     c["hits"] += int(seen and score >= t and iou >= 0.5)
+                    by_distance[t][where] += int(seen and score >= t and iou >= 0.5)
                     c["false_boxes"] += int(score >= t and iou < 0.1)
             else:
                 empty += 1
@@ -121,6 +143,13 @@ def main(args: Args) -> list[dict]:
                 empty_frames=empty,
                 false_alarm_rate=round(c["alarms"] / max(empty, 1), 4),
                 false_boxes=c["false_boxes"],
+                recall_iou50_by_dock_distance_m={
+                    b: dict(
+                        visible_frames=visible_by_distance[b],
+                        recall=round(by_distance[t][b] / max(visible_by_distance[b], 1), 4),
+                    )
+                    for b in bins
+                },
                 ms_per_frame=round(1000 * seconds / max(frames, 1), 3),
             )
         )

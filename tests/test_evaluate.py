@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scripts_loader import load_script
 
 from mani_dock.evaluate import Args, heatmap_title, main, parse_shield_entry, shield_entry
 from mani_dock.learning.evaluation import (
@@ -265,15 +266,8 @@ def test_a_folders_config_reads_back_as_its_options_and_old_tasks_are_refused(tm
         main(dataclasses.replace(args, out=folder, episodes=1))
 
 
-def test_two_evaluations_of_the_same_tasks_compare_task_by_task(tmp_path, monkeypatch):
-    import importlib.util
-    import sys
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "compare_evals.py"
-    spec = importlib.util.spec_from_file_location("compare_evals", path)
-    compare = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, "compare_evals", compare)  # dataclasses look it up
-    spec.loader.exec_module(compare)
+def test_two_evaluations_of_the_same_tasks_compare_task_by_task(tmp_path):
+    compare = load_script("compare_evals")
     (tmp_path / "a").mkdir(), (tmp_path / "b").mkdir()
     write_episodes(tmp_path / "a" / "episodes.csv", [_row(0), _row(1, success=False), _row(2)])
     write_episodes(tmp_path / "b" / "episodes.csv", [_row(0, success=False), _row(1)])

@@ -141,6 +141,10 @@ def test_ppo_rejects_bad_options(tmp_path, ppo_args):
         main(ppo_args(tmp_path, detector_checkpoint=Path("models/detector_240.pt")))
     with pytest.raises(SystemExit, match="no detector at"):
         main(ppo_args(tmp_path, detector="model", detector_checkpoint=tmp_path / "none.pt"))
+    with pytest.raises(SystemExit, match="--detector-miss-rate must be in"):
+        main(ppo_args(tmp_path, detector_miss_rate=1.0))
+    with pytest.raises(SystemExit, match="needs --detector oracle"):
+        main(ppo_args(tmp_path, detector="model", detector_miss_rate=0.2))
     assert not (tmp_path / "tiny").exists()  # refused before any work
 
 
@@ -153,6 +157,9 @@ def test_the_training_envs_run_the_chosen_detector():
         "score_threshold": SCORE_THRESHOLD,
     }
     assert "detector_kwargs" not in env_config(Args(), "pd_base_vel_tilt_pos").env_kwargs
+    missing = env_config(Args(detector_miss_rate=0.2), "pd_base_vel_tilt_pos")
+    assert missing.detector == "oracle"
+    assert missing.env_kwargs["detector_kwargs"] == {"miss_rate": 0.2}
 
 
 def test_a_run_shaped_by_the_model_detector_keeps_its_score_threshold(tmp_path, ppo_args):

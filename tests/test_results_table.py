@@ -1,20 +1,15 @@
 """docs/results.md is made from results/eval, and each row's command describes its folder."""
 
-import importlib.util
 import json
 import shlex
-import sys
 from pathlib import Path
 
 import tyro
+from scripts_loader import load_script
 
 from mani_dock import evaluate
 
-ROOT = Path(__file__).resolve().parent.parent
-spec = importlib.util.spec_from_file_location("results_table", ROOT / "scripts/results_table.py")
-results_table = importlib.util.module_from_spec(spec)
-sys.modules["results_table"] = results_table  # its dataclass looks itself up there
-spec.loader.exec_module(results_table)
+results_table = load_script("results_table")
 
 
 def test_a_rows_command_gives_back_its_folders_config(tmp_path):
@@ -34,17 +29,14 @@ def test_a_rows_command_gives_back_its_folders_config(tmp_path):
         assert again.episodes == 4 and again.out == Path("results/eval/x")
 
 
-def test_an_unfinished_folder_is_listed_without_figures(tmp_path):
+def test_an_unfinished_folder_is_listed_without_figures(tmp_path, monkeypatch):
     folder = tmp_path / "eval" / "run"
     folder.mkdir(parents=True)
     config = evaluate._config(evaluate.Args(checkpoint=Path("models/bc_sd.pt")))
     (folder / "config.json").write_text(json.dumps(config))
     (folder / "episodes.csv").write_text("")
-    results_table.ROOT = tmp_path
-    try:
-        text = results_table.table(tmp_path / "eval")
-    finally:
-        results_table.ROOT = ROOT
+    monkeypatch.setattr(results_table, "ROOT", tmp_path)
+    text = results_table.table(tmp_path / "eval")
     assert "0 on file, unfinished" in text
 
 

@@ -1,18 +1,9 @@
 """scripts/success_by_start.py: docking and crash shares by the start's geometry."""
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
+from scripts_loader import load_script
 
-ROOT = Path(__file__).resolve().parent.parent
-spec = importlib.util.spec_from_file_location(
-    "success_by_start", ROOT / "scripts/success_by_start.py"
-)
-success_by_start = importlib.util.module_from_spec(spec)
-sys.modules["success_by_start"] = success_by_start  # its dataclass looks itself up there
-spec.loader.exec_module(success_by_start)
+success_by_start = load_script("success_by_start")
 
 
 def task(bearing: float, success: bool, collision: bool = False) -> dict:
