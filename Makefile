@@ -19,8 +19,8 @@ lint: setup
 # The paper's method, the recipe: PPO on the shaped reward (eq. 3 + 1 on docking, oracle
 # detections) from random weights, no demonstrations, no shield, with a start curriculum that
 # widens and steps back (our addition), 358k env steps (`python -m mani_dock.ppo`'s defaults:
-# runs/ppo_paper, ~2 h on 2 cores); then the paper's evaluation of the policy alone on 500 tasks per scenario with the
-# shipped detector in the loop, into the run folder. A rerun after a kill resumes the run and
+# runs/ppo_paper, ~2 h on 2 cores); then the paper's evaluation of the policy alone on 500
+# tasks per scenario with the shipped detector in the loop, into the run folder. A rerun after a kill resumes the run and
 # its evaluations. Its policy ships as models/ppo_paper.pt, with its evaluations in
 # results/eval (docs/results.md lists their commands).
 PAPER := runs/ppo_paper

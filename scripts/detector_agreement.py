@@ -118,8 +118,9 @@ def main(args: Args) -> list[dict]:
                 visible += seen
                 visible_by_distance[where] += seen
                 for t, c in counts.items():
-                    c["hits"] += int(seen and score >= t and iou >= 0.5)
-                    by_distance[t][where] += int(seen and score >= t and iou >= 0.5)
+                    hit = int(seen and score >= t and iou >= 0.5)
+                    c["hits"] += hit
+                    by_distance[t][where] += hit
                     c["false_boxes"] += int(score >= t and iou < 0.1)
             else:
                 empty += 1
