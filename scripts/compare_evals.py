@@ -5,7 +5,9 @@
 
 Outcomes are docked, crash (collision) and time-out; only the tasks both folders hold (and,
 with `--episodes`, the first that many) are compared, by task index and seed. Prints the
-changed tasks (at most 50) and, last, JSON with the count of each "before -> after" pair.
+changed tasks (at most 50) and, last, JSON with the count of each "before -> after" pair, the
+tasks only one of the two docked, and McNemar's exact p-value of that split (below 0.05: the
+docking rates differ by more than the luck of these tasks).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from pathlib import Path
 
 import tyro
 
-from mani_dock.learning.evaluation import read_episodes
+from mani_dock.learning.evaluation import mcnemar_p, read_episodes
 
 
 def outcome(row: dict) -> str:
@@ -50,7 +52,16 @@ def main(args: Args) -> dict:
     changed = [i for i in shared if outcome(before[i]) != outcome(after[i])]
     for i in changed[:50]:
         print(f"task {i}: {outcome(before[i])} -> {outcome(after[i])}")
-    result = dict(tasks=len(shared), changed=len(changed), pairs=dict(sorted(pairs.items())))
+    only_before = sum(before[i]["success"] and not after[i]["success"] for i in shared)
+    only_after = sum(after[i]["success"] and not before[i]["success"] for i in shared)
+    result = dict(
+        tasks=len(shared),
+        changed=len(changed),
+        pairs=dict(sorted(pairs.items())),
+        docked_only_before=only_before,
+        docked_only_after=only_after,
+        mcnemar_p=round(mcnemar_p(only_before, only_after), 4),
+    )
     print(json.dumps(result))
     return result
 

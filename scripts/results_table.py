@@ -19,7 +19,7 @@ import tyro
 
 from mani_dock.evaluate import Args as EvalArgs
 from mani_dock.evaluate import args_from_config, parse_shield_entry
-from mani_dock.learning.evaluation import read_episodes
+from mani_dock.learning.evaluation import read_episodes, wilson_interval
 from mani_dock.paths import SHIPPED_DETECTOR
 from mani_dock.runs import file_digest
 
@@ -28,8 +28,9 @@ HEADER = """# Evaluations
 
 Made by `.venv/bin/python scripts/results_table.py` from `results/eval/*/summary.json` (a test
 checks it is current). Each row's command printed its folder; it resumes, and a larger
-`--episodes` extends it. Docked and crashed are % of the tasks; time is the mean of the docked
-ones. Task revision 2 unless said.
+`--episodes` extends it. Docked and crashed are % of the tasks, docked with its 95 % Wilson
+interval (two folders of the same tasks are compared, with McNemar's exact test, by
+`scripts/compare_evals.py`); time is the mean of the docked ones. Task revision 2 unless said.
 
 """
 COLUMNS = (
@@ -96,9 +97,11 @@ def row(folder: Path) -> str:
         episodes = on_file
     else:
         episodes = summary["episodes"]
+        docked = round(summary["success_rate"] * episodes)
+        low, high = wilson_interval(docked, episodes)
         cells += [
             str(episodes),
-            f"{100 * summary['success_rate']:.1f}",
+            f"{100 * summary['success_rate']:.1f} ({100 * low:.1f}-{100 * high:.1f})",
             f"{100 * summary['collision_rate']:.1f}",
             f"{summary['mean_time_s']:.1f} s",
         ]

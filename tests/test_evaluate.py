@@ -12,10 +12,12 @@ from scripts_loader import load_script
 from mani_dock.evaluate import Args, heatmap_title, main, parse_shield_entry, shield_entry
 from mani_dock.learning.evaluation import (
     EPISODE_FIELDS,
+    mcnemar_p,
     read_episodes,
     start_geometry,
     success_grid,
     summarize,
+    wilson_interval,
     write_episodes,
 )
 
@@ -274,6 +276,30 @@ def test_two_evaluations_of_the_same_tasks_compare_task_by_task(tmp_path):
     result = compare.main(compare.Args(tmp_path / "a", tmp_path / "b"))
     assert result["tasks"] == 2 and result["changed"] == 2
     assert result["pairs"] == {"crash -> docked": 1, "docked -> crash": 1}
+    assert (result["docked_only_before"], result["docked_only_after"]) == (1, 1)
+    assert result["mcnemar_p"] == 1.0
     assert compare.main(compare.Args(tmp_path / "a", tmp_path / "b", episodes=1))["tasks"] == 1
     with pytest.raises(SystemExit, match="no episodes.csv"):
         compare.main(compare.Args(tmp_path / "a", tmp_path / "c"))
+
+
+def test_the_wilson_interval_holds_its_rate_and_stays_inside_0_and_1():
+    low, high = wilson_interval(428, 500)  # the shipped policy's 85.6 %
+    assert low < 0.856 < high and high - low == pytest.approx(0.0616, abs=1e-3)
+    assert wilson_interval(0, 10) == (0.0, pytest.approx(0.2775, abs=1e-4))
+    assert wilson_interval(10, 10) == (pytest.approx(0.7225, abs=1e-4), 1.0)
+    assert wilson_interval(90, 100)[1] - wilson_interval(90, 100)[0] > (
+        wilson_interval(900, 1000)[1] - wilson_interval(900, 1000)[0]
+    )
+    with pytest.raises(ValueError, match="docked <= tasks"):
+        wilson_interval(11, 10)
+
+
+def test_mcnemar_p_is_the_two_sided_binomial_tail_of_the_discordant_tasks():
+    assert mcnemar_p(0, 6) == pytest.approx(2 / 64)  # all 6 one way: 2 x (1/2)^6
+    assert mcnemar_p(6, 0) == mcnemar_p(0, 6)
+    assert mcnemar_p(1, 5) == pytest.approx(2 * 7 / 64)
+    assert mcnemar_p(5, 5) == 1.0 and mcnemar_p(0, 0) == 1.0
+    assert mcnemar_p(73, 46) < 0.05 < mcnemar_p(36, 48)
+    with pytest.raises(ValueError, match=">= 0"):
+        mcnemar_p(-1, 3)

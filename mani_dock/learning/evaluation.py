@@ -1,5 +1,6 @@
 """The paper's evaluation protocol, as pure functions: where each task starts relative to the
-station, the summary of a set of tasks, and the success heatmap of its Fig. 6."""
+station, the summary of a set of tasks, how sure a docking rate is, and the success heatmap of its
+Fig. 6."""
 
 from __future__ import annotations
 
@@ -78,6 +79,28 @@ def summarize(rows: list[dict]) -> dict:
             left=_docked_of(from_left), right=_docked_of(from_right)
         ),
     )
+
+
+def wilson_interval(docked: int, tasks: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval (95 % at z = 1.96) of a docking rate of `docked` of `tasks`:
+    unlike the normal one it stays inside [0, 1] and is not empty at 0 % or 100 %."""
+    if tasks <= 0 or not 0 <= docked <= tasks:
+        raise ValueError(f"need 0 <= docked <= tasks and tasks > 0, got {docked} of {tasks}")
+    p, z2 = docked / tasks, z * z
+    centre = (p + z2 / (2 * tasks)) / (1 + z2 / tasks)
+    half = z / (1 + z2 / tasks) * math.sqrt(p * (1 - p) / tasks + z2 / (4 * tasks * tasks))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def mcnemar_p(only_before: int, only_after: int) -> float:
+    """Two-sided exact McNemar p-value of two evaluations of the same tasks: under "no
+    difference", each task that docked in one and not the other is a fair coin's toss, so the
+    smaller count is binomial(only_before + only_after, 1/2)."""
+    if only_before < 0 or only_after < 0:
+        raise ValueError(f"counts must be >= 0, got {only_before} and {only_after}")
+    n = only_before + only_after
+    tail = sum(math.comb(n, i) for i in range(min(only_before, only_after) + 1)) / 2**n
+    return min(1.0, 2 * tail)
 
 
 def bin_index(edges: tuple[float, ...], value: float) -> int:
