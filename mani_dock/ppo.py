@@ -66,6 +66,7 @@ from mani_dock.runs import (
     start_run_folder,
 )
 from mani_dock.task.actions import DEFAULT_STEPS
+from mani_dock.task.dock_env import MAX_EPISODE_STEPS
 from mani_dock.task.reward import extrinsic_reward_of_vectors
 
 
@@ -160,6 +161,9 @@ class Args:
     collision_penalty: float = 0.1
     """subtracted from the shaped reward on a crash: enough to make crashing a loss, small enough
     that it does not teach the policy to stand still (1.0 did: results/fig5_cpu_attempts.json)"""
+    reward_max_steps: int = MAX_EPISODE_STEPS
+    """Max_s of the shaped reward (eq. 3 pays at most 1/Max_s a step): by default the evaluation's
+    1000-step limit; the paper's was its 5k-step training episodes"""
     curriculum: bool = True
     """start training episodes close to and facing the station, widening to the full start
     region as the policy docks (mani_dock.learning.curriculum); evaluation uses the full one"""
@@ -190,6 +194,7 @@ DOCK_ONLY_ARGS = dict(
     laser_memory=False,
     shield=False,
     collision_penalty=0.1,
+    reward_max_steps=MAX_EPISODE_STEPS,
     curriculum=False,
     failure_weighted_starts=False,
     train_episode_steps=300,
@@ -242,7 +247,11 @@ def run_options(args: Args) -> dict[str, str]:
 def env_config(args: Args, control_mode: str) -> EnvConfig:
     """The envs a run trains and evaluates in (the training ones then cut episodes shorter)."""
     dock = args.env_id == DOCK_ENV_ID
-    kwargs = {"collision_penalty": args.collision_penalty} if dock else {}
+    kwargs = (
+        {"collision_penalty": args.collision_penalty, "reward_max_steps": args.reward_max_steps}
+        if dock
+        else {}
+    )
     if args.detector == "model":
         kwargs["detector_kwargs"] = {"score_threshold": SCORE_THRESHOLD}
         if args.detector_checkpoint is not None:
@@ -277,6 +286,8 @@ def main(args: Args) -> dict:
         raise SystemExit("behaviour cloning needs both --bc-demos PATH and --bc-coef > 0")
     if args.collision_penalty < 0 or args.train_episode_steps <= 0:
         raise SystemExit("--collision-penalty must be >= 0 and --train-episode-steps positive")
+    if args.reward_max_steps <= 0:
+        raise SystemExit(f"--reward-max-steps must be positive, got {args.reward_max_steps}")
     if args.init_from is not None and args.resume:
         raise SystemExit("--init-from starts a new run; --resume continues one from its ckpt")
     if args.bc_steps < 0:

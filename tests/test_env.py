@@ -327,6 +327,19 @@ def test_driving_into_furniture_fails():
     env.close()
 
 
+def test_max_s_scales_the_shaped_reward_and_nothing_else():
+    rewards = {}
+    for max_steps in (1000, 5000):
+        env = gym.make("MobileDock-v1", obs_mode="state", furniture=0, reward_max_steps=max_steps)
+        env.reset(seed=3)
+        rewards[max_steps] = [
+            float(env.step(np.array([0.0, 0.2, 0.3], np.float32))[1]) for _ in range(3)
+        ]
+        env.close()
+    assert all(r != 0.0 for r in rewards[1000])  # the pattern in view, or lost: never zero
+    assert rewards[5000] == pytest.approx([r / 5 for r in rewards[1000]], rel=1e-5)
+
+
 def test_human_render_camera(rgb_env):
     rgb_env.reset(seed=0)
     frame = rgb_env.render()
@@ -370,6 +383,8 @@ def test_gym_make_with_module_prefix_needs_no_import():
         (dict(obstacles=-1), "obstacles"),
         (dict(lidar_beams=1), "lidar_beams"),
         (dict(collision_penalty=-1.0), "collision_penalty"),
+        (dict(reward_max_steps=0), "reward_max_steps"),
+        (dict(reward_max_steps=2.5), "reward_max_steps"),
         (dict(start_distance=(float("nan"), 4.0)), "start_distance"),
         (dict(start_heading_deg=(-60.0, float("inf"))), "start_heading_deg"),
         (dict(success_distance=float("inf")), "success_distance"),

@@ -162,6 +162,18 @@ def test_the_training_envs_run_the_chosen_detector():
     assert missing.env_kwargs["detector_kwargs"] == {"miss_rate": 0.2}
 
 
+def test_the_shaped_rewards_max_s_reaches_the_training_envs(tmp_path, ppo_args):
+    assert env_config(Args(), "pd_base_vel_tilt_pos").env_kwargs["reward_max_steps"] == 1000
+    config = env_config(Args(reward_max_steps=5000), "pd_base_vel_tilt_pos")
+    assert config.env_kwargs["reward_max_steps"] == 5000
+    with pytest.raises(SystemExit, match="--reward-max-steps must be positive"):
+        main(ppo_args(tmp_path, reward_max_steps=0))
+    with pytest.raises(SystemExit, match="reward-max-steps is MobileDock-v1"):
+        push = dict(env_id="PushCube-v1", curriculum=False, detection_memory=False)
+        main(ppo_args(tmp_path, reward_max_steps=5000, **push))
+    assert not (tmp_path / "tiny").exists()  # refused before any work
+
+
 def test_a_run_shaped_by_the_model_detector_keeps_its_score_threshold(tmp_path, ppo_args):
     assert run_options(Args(detector="model"))["detector_threshold"] == str(SCORE_THRESHOLD)
     assert "detector_threshold" not in run_options(Args())

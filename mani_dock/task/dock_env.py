@@ -116,10 +116,11 @@ class MobileDockEnv(BaseEnv):
     - ``sparse``: +1 on docking.
     - ``dense`` and ``normalized_dense`` (the same: the paper's reward is normalized already):
       the paper's extrinsic reward from the pattern detection every step
-      (`mani_dock.task.reward.extrinsic_reward`, with Max_s = 1000 steps and Max_a the pattern's
-      area in the docked view) plus +1 on docking, and -`collision_penalty` (0.1) for the crash
-      that ends an episode. The paper does not say what a crash costs; without a cost, ending
-      the episode on a wall beats -1/Max_s per step of searching, and PPO learns to crash; at 1,
+      (`mani_dock.task.reward.extrinsic_reward`, with Max_s = `reward_max_steps`, by default the
+      1000-step limit, and Max_a the pattern's area in the docked view) plus +1 on docking, and
+      -`collision_penalty` (0.1) for the crash that ends an episode. The paper does not say what
+      a crash costs; without a cost, ending the episode on a wall beats -1/Max_s per step of
+      searching, and PPO learns to crash; at 1,
       PPO learned to keep away from the station.
 
     **Detection:** `detector=` picks who finds the pattern in the head camera ("oracle": the
@@ -170,6 +171,7 @@ class MobileDockEnv(BaseEnv):
         success_distance: float = 0.05,
         success_heading_deg: float = 10.0,
         collision_penalty: float = 0.1,
+        reward_max_steps: int = MAX_EPISODE_STEPS,
         camera_width: int = 128,
         camera_height: int = 96,
         camera_fov_deg: float = 60.0,
@@ -244,7 +246,11 @@ class MobileDockEnv(BaseEnv):
         self.docked_tilt, self.max_pattern_area, _ = docked_view(
             self.head_camera, self.pattern_spec, self.station_spec
         )
-        self.reward_max_steps = MAX_EPISODE_STEPS  # Max_s
+        if int(reward_max_steps) != reward_max_steps or reward_max_steps <= 0:
+            raise ValueError(
+                f"reward_max_steps must be a positive integer, got {reward_max_steps!r}"
+            )
+        self.reward_max_steps = int(reward_max_steps)  # Max_s
         self._pending_detection: Detections | None = None
         self._last_detection: Detections | None = None
         if detection_memory and self.detector is None:
