@@ -327,7 +327,7 @@ def test_driving_into_furniture_fails():
     env.close()
 
 
-def test_max_s_scales_the_shaped_reward_and_nothing_else():
+def test_max_s_scales_the_shaped_reward():
     rewards = {}
     for max_steps in (1000, 5000):
         env = gym.make("MobileDock-v1", obs_mode="state", furniture=0, reward_max_steps=max_steps)

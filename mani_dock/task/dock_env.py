@@ -120,8 +120,7 @@ class MobileDockEnv(BaseEnv):
       1000-step limit, and Max_a the pattern's area in the docked view) plus +1 on docking, and
       -`collision_penalty` (0.1) for the crash that ends an episode. The paper does not say what
       a crash costs; without a cost, ending the episode on a wall beats -1/Max_s per step of
-      searching, and PPO learns to crash; at 1,
-      PPO learned to keep away from the station.
+      searching, and PPO learns to crash; at 1, PPO learned to keep away from the station.
 
     **Detection:** `detector=` picks who finds the pattern in the head camera ("oracle": the
     segmentation render; "classical": OpenCV; "model": a fine-tuned checkpoint, the shipped
