@@ -35,6 +35,7 @@ from tqdm import tqdm
 from mani_dock.learning.advantages import gae
 from mani_dock.learning.agent import DockingAgent
 from mani_dock.learning.curriculum import (
+    EASY_DISTANCE,
     FailureWeightedStarts,
     ObstacleCurriculum,
     StartCurriculum,
@@ -170,6 +171,9 @@ class Args:
     curriculum_demote_at: float = 0.2
     """the curriculum also steps back a level when at most this share of a level's last 20
     training episodes docked (0: it only widens, as runs before this default did)"""
+    curriculum_first_distance: tuple[float, float] = EASY_DISTANCE
+    """the curriculum's first level: starts this far (m) from the docked pose, facing the
+    station, where the untrained policy docks by chance (scripts/random_docking.py)"""
     failure_weighted_starts: bool = False
     """once the curriculum reaches the full region, draw training starts more often from the
     region's cells (distance x bearing) the policy fails from
@@ -196,6 +200,7 @@ DOCK_ONLY_ARGS = dict(
     collision_penalty=0.1,
     reward_max_steps=MAX_EPISODE_STEPS,
     curriculum=False,
+    curriculum_first_distance=EASY_DISTANCE,
     failure_weighted_starts=False,
     train_episode_steps=300,
 )
@@ -315,10 +320,16 @@ def main(args: Args) -> dict:
         )
     if args.obstacle_curriculum and not (args.obstacles and args.curriculum):
         raise SystemExit("--obstacle-curriculum moves --obstacles in after the start curriculum")
-    try:  # the curriculum's own check, before any work
+    try:  # the curriculum's own checks, before any work
         StartCurriculum(demote_at=args.curriculum_demote_at)
     except ValueError as error:
         raise SystemExit(f"--curriculum-demote-at must be in [0, promote_at): {error}") from None
+    try:
+        StartCurriculum(first_distance=args.curriculum_first_distance)
+    except ValueError as error:
+        raise SystemExit(f"--curriculum-first-distance: {error}") from None
+    if args.curriculum_first_distance != EASY_DISTANCE and not args.curriculum:
+        raise SystemExit("--curriculum-first-distance needs the start curriculum (--curriculum)")
     if args.failure_weighted_starts and (args.obstacles or not args.curriculum):
         raise SystemExit(
             "--failure-weighted-starts take over from the start curriculum on obstacle-free "
@@ -439,7 +450,13 @@ def main(args: Args) -> dict:
             )
         agent.load_state_dict(init["agent"])
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
-    curriculum = StartCurriculum(demote_at=args.curriculum_demote_at) if args.curriculum else None
+    curriculum = (
+        StartCurriculum(
+            demote_at=args.curriculum_demote_at, first_distance=args.curriculum_first_distance
+        )
+        if args.curriculum
+        else None
+    )
     obstacle_curriculum = ObstacleCurriculum() if args.obstacle_curriculum else None
     starts = FailureWeightedStarts(seed=args.seed) if args.failure_weighted_starts else None
     iterations = args.total_timesteps // batch

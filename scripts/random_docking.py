@@ -7,7 +7,8 @@ from that distribution, clipped to the box, in episodes that start straight ahea
 (bearing and heading within 5 degrees) at each distance range, and counts dockings and crashes.
 
     python scripts/random_docking.py                       # 20 episodes of 150 steps per range
-    python scripts/random_docking.py --ranges 0.3 0.5 0.5 0.7 0.7 1.0 --episodes 40
+    python scripts/random_docking.py --ranges 0.1 0.2 0.2 0.3 0.3 0.5 0.5 0.7 0.7 1.0 \
+        --episodes 40 --steps 300 > results/random_docking.jsonl   # training episodes' length
 """
 
 from __future__ import annotations

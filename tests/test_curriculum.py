@@ -43,6 +43,20 @@ def test_region_widens_monotonically_from_close_and_facing():
         start_ranges(1.5)
 
 
+def test_first_level_can_start_nearer_and_still_widens_to_the_full_region():
+    c = StartCurriculum(levels=2, window=1, promote_at=1.0, first_distance=(0.1, 0.2))
+    assert c.ranges()["distance"] == (0.1, 0.2)
+    assert c.ranges()["heading_deg"] == start_ranges(0.0)["heading_deg"]
+    c.record(True)
+    assert c.ranges()["distance"] == pytest.approx((0.55, 2.1))  # halfway to (1, 4)
+    c.record(True)
+    assert c.ranges() == start_ranges(1.0)
+    assert StartCurriculum().ranges() == start_ranges(0.0)  # the default first level
+    for bad in ((0.05, 0.2), (0.3, 0.2), (0.1, 4.5)):
+        with pytest.raises(ValueError, match="first_distance"):
+            StartCurriculum(first_distance=bad)
+
+
 def test_obstacles_move_from_beside_the_path_onto_the_tasks_own_offset():
     assert obstacle_offset(1.0) == MobileDockEnv.obstacle_offset == (0.0, 0.2)
     assert obstacle_offset(0.0)[0] >= 0.25 + 0.37  # a base's and an obstacle's radius clear
@@ -101,13 +115,18 @@ def test_env_start_ranges_are_checked_before_use():
 
     env.room = RoomSpec((5.0, 8.0), (5.0, 8.0))
     env.num_obstacles = 0
+    env.success_distance = 0.05
     env.set_start_ranges((1.0, 2.0), (-10.0, 10.0), (-20.0, 20.0))
     assert env.start_distance == (1.0, 2.0)
     with pytest.raises(ValueError, match="room_depth"):
         env.set_start_ranges((1.0, 4.5), (-10.0, 10.0), (-20.0, 20.0))
     with pytest.raises(ValueError, match="start_bearing_deg"):
         env.set_start_ranges((1.0, 3.0), (-100.0, 10.0), (-20.0, 20.0))
+    with pytest.raises(ValueError, match=r"start_distance must lie within \[0.1"):
+        env.set_start_ranges((0.09, 0.2), (-5.0, 5.0), (-5.0, 5.0))  # nearer: docked at once
     assert env.start_distance == (1.0, 2.0)  # a refused call changes nothing
+    env.set_start_ranges((0.1, 0.2), (-5.0, 5.0), (-5.0, 5.0))
+    assert env.start_distance == (0.1, 0.2)
 
 
 def test_failure_weighted_cells_tile_the_full_region():

@@ -5,11 +5,11 @@ cluttered tasks' obstacles stand off the straight line and move onto it as the p
 past them).
 
 Docking rewards a 5 cm, 10 degree arrival, which random exploration from 4 m and 60 degrees off
-never finds: the untrained policy's actions dock from about 1 in 10 starts 0.3-0.5 m straight
-ahead, and from none of 20 starts 0.5-0.7 m out (`results/random_docking.jsonl`, printed by
-`python scripts/random_docking.py --ranges 0.3 0.5 0.5 0.7 0.7 1.0`), so the first level
-starts where it does, and what is learned there carries outwards. The evaluation always uses the
-full region.
+never finds. In 300-step episodes straight ahead of the station the untrained policy's actions
+dock from 48 % of starts 0.1-0.2 m out, 20 % at 0.2-0.3 m, 2.5 % at 0.3-0.5 m and none of 40
+further out (`results/random_docking.jsonl`, printed by the command in
+`scripts/random_docking.py`), so the first level starts close (`StartCurriculum.first_distance`)
+and what is learned there carries outwards. The evaluation always uses the full region.
 
 From random weights, obstacles placed on the line at once left the cluttered tasks sparse again:
 in 75k steps with them in, no cluttered episode docked (`results/fig5_obstacle_attempts.json`).
@@ -36,7 +36,9 @@ _DEFAULTS = inspect.signature(MobileDockEnv.__init__).parameters
 FULL_DISTANCE = tuple(_DEFAULTS["start_distance"].default)
 FULL_BEARING_DEG = float(_DEFAULTS["start_bearing_deg"].default[1])
 FULL_HEADING_DEG = float(_DEFAULTS["start_heading_deg"].default[1])
-# level 0: close, on the station's normal, facing it
+# the env's nearest start: twice its default docking radius
+MIN_START_DISTANCE = 2 * float(_DEFAULTS["success_distance"].default)
+# level 0: close, on the station's normal, facing it (the distance a StartCurriculum default)
 EASY_DISTANCE = (0.3, 0.5)
 EASY_BEARING_DEG = 5.0
 EASY_HEADING_DEG = 5.0
@@ -54,15 +56,17 @@ def _lerp(easy: float, full: float, fraction: float) -> float:
     return (1.0 - fraction) * easy + fraction * full  # exact at both ends
 
 
-def start_ranges(fraction: float) -> dict[str, tuple[float, float]]:
-    """The start region a `fraction` (0: easiest, 1: full) of the way to the task's own, as
-    MobileDock-v1.set_start_ranges' arguments."""
+def start_ranges(
+    fraction: float, first_distance: tuple[float, float] = EASY_DISTANCE
+) -> dict[str, tuple[float, float]]:
+    """The start region a `fraction` (0: easiest, `first_distance` m out, 1: full) of the way to
+    the task's own, as MobileDock-v1.set_start_ranges' arguments."""
     _check_fraction(fraction)
     bearing = _lerp(EASY_BEARING_DEG, FULL_BEARING_DEG, fraction)
     heading = _lerp(EASY_HEADING_DEG, FULL_HEADING_DEG, fraction)
     return dict(
         distance=tuple(
-            _lerp(e, f, fraction) for e, f in zip(EASY_DISTANCE, FULL_DISTANCE, strict=True)
+            _lerp(e, f, fraction) for e, f in zip(first_distance, FULL_DISTANCE, strict=True)
         ),
         bearing_deg=(-bearing, bearing),
         heading_deg=(-heading, heading),
@@ -140,10 +144,22 @@ class Curriculum:
 
 @dataclass
 class StartCurriculum(Curriculum):
-    """The start region, widened level by level (`start_ranges`)."""
+    """The start region, widened level by level (`start_ranges`) from `first_distance` m out."""
+
+    first_distance: tuple[float, float] = EASY_DISTANCE
+
+    def __post_init__(self):
+        super().__post_init__()
+        lo, hi = self.first_distance
+        if not MIN_START_DISTANCE <= lo <= hi <= FULL_DISTANCE[1]:
+            raise ValueError(
+                f"curriculum first_distance must lie within [{MIN_START_DISTANCE}, "
+                f"{FULL_DISTANCE[1]}] m with lo <= hi, got {self.first_distance}"
+            )
+        self.first_distance = (float(lo), float(hi))
 
     def ranges(self) -> dict[str, tuple[float, float]]:
-        return start_ranges(self.fraction)
+        return start_ranges(self.fraction, self.first_distance)
 
 
 @dataclass

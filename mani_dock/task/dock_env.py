@@ -283,9 +283,11 @@ class MobileDockEnv(BaseEnv):
         heading_deg: tuple[float, float],
     ) -> None:
         """Where the next episodes start (a training curriculum changes this between resets):
-        distance to the station (m), bearing from its normal and heading offset (degrees)."""
-        # all checked before any is set, so a refused call leaves the env as it was
-        distance = _check_range("start_distance", distance, lower=0.3)
+        distance to the docked pose (m, at least twice `success_distance`), bearing from the
+        station's normal and heading offset (degrees)."""
+        # all checked before any is set, so a refused call leaves the env as it was; a start
+        # twice the docking radius out is never docked already
+        distance = _check_range("start_distance", distance, lower=2 * self.success_distance)
         bearing = _check_range("start_bearing_deg", bearing_deg, -90, 90)
         heading = _check_range("start_heading_deg", heading_deg, -180, 180)
         if self.room.depth[0] < distance[1] + 1.0:
