@@ -166,6 +166,18 @@ def _config(args: Args) -> dict:
     return config
 
 
+def config_difference(saved: dict, config: dict) -> dict:
+    """{key: (saved, new)} where two `_config`s differ; empty when they are the same
+    evaluation. The weights count by their digest: a copy of the checkpoint under another path
+    (a run's policy.pt shipped as models/...) resumes the folder."""
+    keys = set(saved) | set(config)
+    if saved.get("checkpoint_sha256") is not None and saved.get("checkpoint_sha256") == config.get(
+        "checkpoint_sha256"
+    ):
+        keys.discard("checkpoint")
+    return {k: (saved.get(k), config.get(k)) for k in sorted(keys) if saved.get(k) != config.get(k)}
+
+
 def args_from_config(config: dict, **overrides) -> Args:
     """The options a folder's `config.json` (`_config`) records, as `Args` (and `overrides`,
     e.g. the detector checkpoint, which the config keeps only as a digest)."""
@@ -262,9 +274,10 @@ def _evaluate(args: Args, policy, out: Path) -> dict:
     config = _config(args)
     if config_path.exists():
         saved = json.loads(config_path.read_text())
-        if saved != config:
-            diff = {k: (saved.get(k), v) for k, v in config.items() if saved.get(k) != v}
+        diff = config_difference(saved, config)
+        if diff:
             raise SystemExit(f"{out} holds another evaluation {diff}: pick another --out")
+        config = saved  # the same weights at another path: the folder keeps its record
     else:
         write_json_atomic(config_path, config)
     recorded = read_episodes(csv_path)

@@ -3,13 +3,21 @@
 import dataclasses
 import json
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 from scripts_loader import load_script
 
-from mani_dock.evaluate import Args, heatmap_title, main, parse_shield_entry, shield_entry
+from mani_dock.evaluate import (
+    Args,
+    config_difference,
+    heatmap_title,
+    main,
+    parse_shield_entry,
+    shield_entry,
+)
 from mani_dock.learning.evaluation import (
     EPISODE_FIELDS,
     mcnemar_p,
@@ -187,6 +195,39 @@ def test_a_shielded_evaluation_is_its_own_evaluation(tmp_path):
         main(Args(**base))
     with pytest.raises(SystemExit, match="another evaluation"):
         main(Args(**base, shield=True, shield_margin=0.05))
+
+
+def test_a_copy_of_the_weights_resumes_the_folder_and_other_weights_do_not(tmp_path):
+    root = Path(__file__).resolve().parents[1]
+    shipped = tmp_path / "models" / "ppo_paper.pt"
+    shipped.parent.mkdir()
+    shutil.copyfile(root / "models/ppo_paper.pt", shipped)  # a run's policy.pt, shipped
+    base = dict(episodes=1, seed=3, time_limit_s=1.0, out=tmp_path / "e")
+    main(Args(checkpoint=root / "models/ppo_paper.pt", **base))
+    summary = main(Args(checkpoint=shipped, **{**base, "episodes": 2}))
+    assert summary["episodes"] == 2 and summary["checkpoint"] == str(root / "models/ppo_paper.pt")
+    other = tmp_path / "models" / "ppo_sparse.pt"
+    shutil.copyfile(root / "models/ppo_sparse.pt", other)
+    shipped.write_bytes(other.read_bytes())  # retrained under the same name
+    with pytest.raises(SystemExit, match="another evaluation.*checkpoint_sha256"):
+        main(Args(checkpoint=shipped, **base))
+
+
+def config_difference_of(**changes):
+    saved = {"checkpoint": "runs/x/policy.pt", "checkpoint_sha256": "ab", "seed": "1"}
+    return config_difference(saved, {**saved, **changes})
+
+
+def test_config_difference_counts_the_weights_by_their_digest():
+    assert config_difference_of(checkpoint="models/x.pt") == {}
+    assert config_difference_of(seed="2") == {"seed": ("1", "2")}
+    assert set(config_difference_of(checkpoint="models/x.pt", checkpoint_sha256="cd")) == {
+        "checkpoint",
+        "checkpoint_sha256",
+    }
+    assert config_difference({"seed": "1"}, {"seed": "1", "shield": "on"}) == {
+        "shield": (None, "on")
+    }
 
 
 def test_sampled_actions_are_their_own_evaluation_and_repeat_task_by_task(tmp_path):

@@ -42,3 +42,23 @@ def test_an_unfinished_folder_is_listed_without_figures(tmp_path, monkeypatch):
 
 def test_docs_results_is_current():
     assert results_table.main(results_table.Args(check=True)) == 0
+
+
+def test_a_shipped_models_default_folder_holds_its_evaluation(monkeypatch):
+    """`evaluate --checkpoint models/X.pt` without --out resumes the folder on file (the
+    README's commands), never refused as another evaluation."""
+    root = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(root)
+    checked = 0
+    for config_path in sorted((root / "results/eval").glob("*/config.json")):
+        config = json.loads(config_path.read_text())
+        if not config.get("checkpoint", "").startswith("models/"):
+            continue
+        args = evaluate.args_from_config(config)
+        args.out = None
+        if evaluate._check(args) != config_path.parent.relative_to(root):
+            continue  # made with its own --out
+        difference = evaluate.config_difference(config, evaluate._config(args))
+        assert difference == {}, config_path.parent
+        checked += 1
+    assert checked >= 10
