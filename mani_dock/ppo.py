@@ -168,9 +168,6 @@ class Args:
     curriculum: bool = True
     """start training episodes close to and facing the station, widening to the full start
     region as the policy docks (mani_dock.learning.curriculum); evaluation uses the full one"""
-    curriculum_promote_at: float = 0.6
-    """the curriculum widens a level when at least this share of a level's last 20 training
-    episodes docked"""
     curriculum_demote_at: float = 0.2
     """the curriculum also steps back a level when at most this share of a level's last 20
     training episodes docked (0: it only widens, as runs before this default did)"""
@@ -203,7 +200,6 @@ DOCK_ONLY_ARGS = dict(
     collision_penalty=0.1,
     reward_max_steps=MAX_EPISODE_STEPS,
     curriculum=False,
-    curriculum_promote_at=0.6,
     curriculum_first_distance=EASY_DISTANCE,
     failure_weighted_starts=False,
     train_episode_steps=300,
@@ -325,23 +321,15 @@ def main(args: Args) -> dict:
     if args.obstacle_curriculum and not (args.obstacles and args.curriculum):
         raise SystemExit("--obstacle-curriculum moves --obstacles in after the start curriculum")
     try:  # the curriculum's own checks, before any work
-        StartCurriculum(promote_at=args.curriculum_promote_at)
+        StartCurriculum(demote_at=args.curriculum_demote_at)
     except ValueError as error:
-        raise SystemExit(f"--curriculum-promote-at must be in (0, 1]: {error}") from None
-    try:
-        StartCurriculum(promote_at=args.curriculum_promote_at, demote_at=args.curriculum_demote_at)
-    except ValueError as error:
-        raise SystemExit(
-            f"--curriculum-demote-at must be in [0, --curriculum-promote-at): {error}"
-        ) from None
+        raise SystemExit(f"--curriculum-demote-at must be in [0, promote_at): {error}") from None
     try:
         StartCurriculum(first_distance=args.curriculum_first_distance)
     except ValueError as error:
         raise SystemExit(f"--curriculum-first-distance: {error}") from None
     if args.curriculum_first_distance != EASY_DISTANCE and not args.curriculum:
         raise SystemExit("--curriculum-first-distance needs the start curriculum (--curriculum)")
-    if args.curriculum_promote_at != Args.curriculum_promote_at and not args.curriculum:
-        raise SystemExit("--curriculum-promote-at needs the start curriculum (--curriculum)")
     if args.failure_weighted_starts and (args.obstacles or not args.curriculum):
         raise SystemExit(
             "--failure-weighted-starts take over from the start curriculum on obstacle-free "
@@ -464,9 +452,7 @@ def main(args: Args) -> dict:
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
     curriculum = (
         StartCurriculum(
-            promote_at=args.curriculum_promote_at,
-            demote_at=args.curriculum_demote_at,
-            first_distance=args.curriculum_first_distance,
+            demote_at=args.curriculum_demote_at, first_distance=args.curriculum_first_distance
         )
         if args.curriculum
         else None

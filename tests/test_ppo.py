@@ -129,13 +129,6 @@ def test_ppo_rejects_bad_options(tmp_path, ppo_args):
             main(ppo_args(tmp_path, failure_weighted_starts=True, curriculum_demote_at=0, **alone))
     with pytest.raises(SystemExit, match="--curriculum-demote-at must be in"):
         main(ppo_args(tmp_path, curriculum_demote_at=0.6))
-    with pytest.raises(SystemExit, match="--curriculum-demote-at must be in .*promote-at"):
-        main(ppo_args(tmp_path, curriculum_promote_at=0.2))
-    with pytest.raises(SystemExit, match="--curriculum-promote-at needs the start curr"):
-        main(ppo_args(tmp_path, curriculum=False, curriculum_promote_at=0.8))
-    for bad in (0.0, 1.5):
-        with pytest.raises(SystemExit, match="--curriculum-promote-at must be in"):
-            main(ppo_args(tmp_path, curriculum_promote_at=bad))
     with pytest.raises(SystemExit, match="would step it back: add --curriculum-demote-at 0"):
         main(ppo_args(tmp_path, failure_weighted_starts=True))
     with pytest.raises(SystemExit, match="--curriculum-first-distance: .* got \\(0.05, 0.2\\)"):
