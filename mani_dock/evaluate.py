@@ -171,9 +171,8 @@ def config_difference(saved: dict, config: dict) -> dict:
     evaluation. The weights count by their digest: a copy of the checkpoint under another path
     (a run's policy.pt shipped as models/...) resumes the folder."""
     keys = set(saved) | set(config)
-    if saved.get("checkpoint_sha256") is not None and saved.get("checkpoint_sha256") == config.get(
-        "checkpoint_sha256"
-    ):
+    digest = saved.get("checkpoint_sha256")
+    if digest is not None and digest == config.get("checkpoint_sha256"):
         keys.discard("checkpoint")
     return {k: (saved.get(k), config.get(k)) for k in sorted(keys) if saved.get(k) != config.get(k)}
 
