@@ -48,6 +48,15 @@ COLUMNS = (
 HEADER += "| " + " | ".join(COLUMNS) + " |\n|" + " --- |" * len(COLUMNS) + "\n"
 
 
+def earlier_weights(config: dict) -> str | None:
+    """The digest of the weights a folder evaluated when the `models/` file it names now holds
+    others (a policy shipped before, in git history); None when they are today's file's."""
+    path, digest = config.get("checkpoint", "None"), config.get("checkpoint_sha256")
+    if not path.startswith("models/") or digest is None or not (ROOT / path).is_file():
+        return None
+    return None if file_digest(ROOT / path) == digest else digest[:8]
+
+
 def command(config: dict, episodes: int, folder: str) -> str:
     """The `mani_dock.evaluate` command line that a folder's config.json describes (options at
     their defaults left out)."""
@@ -56,7 +65,9 @@ def command(config: dict, episodes: int, folder: str) -> str:
     if args.policy != default.policy:
         parts.append(f"--policy {args.policy}")
     if args.checkpoint is not None:
-        parts.append(f"--checkpoint {args.checkpoint}")
+        earlier = earlier_weights(config)
+        at = f"<{args.checkpoint} at {earlier}>" if earlier else args.checkpoint
+        parts.append(f"--checkpoint {at}")
     parts += [f"--episodes {episodes}", f"--seed {args.seed}"]
     for name in ("obstacles", "detector", "furniture", "time_limit_s"):
         if getattr(args, name) != getattr(default, name) and not (
@@ -86,12 +97,15 @@ def row(folder: Path) -> str:
     summary_path = folder / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
     policy = config["checkpoint"] if config["checkpoint"] != "None" else config["policy"]
+    policy = f"`{policy}`"
+    if earlier := earlier_weights(config):
+        policy += f" at `{earlier}`"  # the file as it was then, not as shipped today
     shield = "yes" if parse_shield_entry(config.get("shield"))[0] else "no"
     noise = config.get("odometry_noise", "none")
     detector = config["detector"]
     if detector == "model":
         detector += f" (score >= {args_from_config(config).detector_threshold})"
-    cells = [f"`{name}`", f"`{policy}`", detector, shield, config["obstacles"], noise]
+    cells = [f"`{name}`", policy, detector, shield, config["obstacles"], noise]
     if summary is None or summary["episodes"] < on_file:
         cells += [f"{on_file} on file, unfinished", "", "", ""]
         episodes = on_file

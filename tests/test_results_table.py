@@ -8,6 +8,7 @@ import tyro
 from scripts_loader import load_script
 
 from mani_dock import evaluate
+from mani_dock.runs import file_digest
 
 results_table = load_script("results_table")
 
@@ -38,6 +39,20 @@ def test_an_unfinished_folder_is_listed_without_figures(tmp_path, monkeypatch):
     monkeypatch.setattr(results_table, "ROOT", tmp_path)
     text = results_table.table(tmp_path / "eval")
     assert "0 on file, unfinished" in text
+
+
+def test_a_folder_of_weights_since_replaced_names_their_digest(tmp_path, monkeypatch):
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "p.pt").write_bytes(b"the weights shipped today")
+    monkeypatch.setattr(results_table, "ROOT", tmp_path)
+    config = evaluate._config(evaluate.Args(checkpoint=Path("models/bc_sd.pt")))
+    config["checkpoint"] = "models/p.pt"
+    config["checkpoint_sha256"] = "0123456789abcdef"
+    assert results_table.earlier_weights(config) == "01234567"
+    assert "--checkpoint <models/p.pt at 01234567>" in results_table.command(config, 4, "x")
+    config["checkpoint_sha256"] = file_digest(tmp_path / "models" / "p.pt")
+    assert results_table.earlier_weights(config) is None
+    assert "--checkpoint models/p.pt " in results_table.command(config, 4, "x")
 
 
 def test_docs_results_is_current():
