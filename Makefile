@@ -18,11 +18,12 @@ lint: setup
 
 # The paper's method, the recipe: PPO on the shaped reward (eq. 3 + 1 on docking, oracle
 # detections) from random weights, no demonstrations, no shield, with a start curriculum that
-# widens and steps back (our addition), 358k env steps (`python -m mani_dock.ppo`'s defaults:
-# runs/ppo_paper, ~2 h on 2 cores); then the paper's evaluation of the policy alone on 500
-# tasks per scenario with the shipped detector in the loop, into the run folder. A rerun after a kill resumes the run and
-# its evaluations. Its policy ships as models/ppo_paper.pt, with its evaluations in
-# results/eval (docs/results.md lists their commands).
+# begins 0.1-0.2 m out, widens and steps back (our addition), 358k env steps in batches of 2048
+# (`python -m mani_dock.ppo`'s defaults: runs/ppo_paper, ~1 h on 2 cores); then the paper's
+# evaluation of the policy alone on 500 tasks per scenario with the shipped detector in the
+# loop, into the run folder. A rerun after a kill resumes the run and its evaluations. Its
+# policy ships as models/ppo_paper.pt, with its evaluations in results/eval (docs/results.md
+# lists their commands).
 PAPER := runs/ppo_paper
 EVAL := $(PY) -m mani_dock.evaluate --episodes 500 --seed 100000 --detector model --workers 2
 
@@ -34,18 +35,20 @@ train: setup
 # The paper's two baselines, the same recipe on the sparse reward: plain PPO, and PPO + BC on
 # 300 noisy-expert (DART) demonstrations of the training scenario; then Fig. 5 of the three
 # runs and the baselines' evaluations as `make train`'s, into their run folders. Their shipped
-# runs predate the curriculum's stepping back, so they keep it off (--curriculum-demote-at 0).
+# runs predate the recipe's curriculum and batch, so they keep the options they were made with.
 DEMOS := data/demos/expert.npz
+BASELINE := --curriculum-demote-at 0 --curriculum-first-distance 0.3 0.5 --num-steps 128 \
+	--num-minibatches 4
 EXPERT := $(PY) -m mani_dock.expert --action-noise 0.3 --detection-memory
 
 $(DEMOS): | setup
 	$(EXPERT) --episodes 300 --seed 60000 --record $@
 
 baselines: setup $(DEMOS)
-	$(PY) -m mani_dock.ppo --no-capture-video --reward sparse --curriculum-demote-at 0 \
+	$(PY) -m mani_dock.ppo --no-capture-video --reward sparse $(BASELINE) \
 		--exp-name ppo_sparse \
 		$(if $(wildcard runs/ppo_sparse/ckpt.pt),--resume,)
-	$(PY) -m mani_dock.ppo --no-capture-video --reward sparse --curriculum-demote-at 0 \
+	$(PY) -m mani_dock.ppo --no-capture-video --reward sparse $(BASELINE) \
 		--exp-name ppo_bc \
 		--bc-demos $(DEMOS) --bc-coef 0.5 $(if $(wildcard runs/ppo_bc/ckpt.pt),--resume,)
 	$(PY) -m mani_dock.plot runs/ppo_sparse runs/ppo_bc $(PAPER) \

@@ -120,15 +120,17 @@ class Args:
     steps (pd_base_vel_tilt_delta)"""
     num_envs: int = 4
     """parallel envs: processes on the CPU (4 beat 2 on a 2-core machine), or one GPU batch"""
-    num_steps: int = 128
-    """rollout length per env per iteration"""
+    num_steps: int = 512
+    """rollout length per env per iteration: a batch of 2048 steps (at 512, the policy docked
+    ~20 points less; docs/experiments.md)"""
     total_timesteps: int = 358_400
-    """the paper's budget: 350k env steps (700 iterations of 512)"""
+    """the paper's budget: 350k env steps (175 iterations of 2048)"""
     learning_rate: float = 3e-4
     anneal_lr: bool = True
     gamma: float = 0.99
     gae_lambda: float = 0.95
-    num_minibatches: int = 4
+    num_minibatches: int = 8
+    """of 256 steps each, with the default batch"""
     update_epochs: int = 4
     clip_coef: float = 0.2
     ent_coef: float = 0.0

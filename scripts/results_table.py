@@ -117,7 +117,7 @@ def row(folder: Path) -> str:
             str(episodes),
             f"{100 * summary['success_rate']:.1f} ({100 * low:.1f}-{100 * high:.1f})",
             f"{100 * summary['collision_rate']:.1f}",
-            f"{summary['mean_time_s']:.1f} s",
+            "none docked" if summary["mean_time_s"] is None else f"{summary['mean_time_s']:.1f} s",
         ]
     line = "| " + " | ".join(cells) + " |\n"
     return line + f"| ↳ `{command(config, episodes, name)}` |||||||||\n"

@@ -43,12 +43,12 @@ def test_region_widens_monotonically_from_close_and_facing():
         start_ranges(1.5)
 
 
-def test_first_level_can_start_nearer_and_still_widens_to_the_full_region():
-    c = StartCurriculum(levels=2, window=1, promote_at=1.0, first_distance=(0.1, 0.2))
-    assert c.ranges()["distance"] == (0.1, 0.2)
+def test_first_level_can_start_farther_and_still_widens_to_the_full_region():
+    c = StartCurriculum(levels=2, window=1, promote_at=1.0, first_distance=(0.3, 0.5))
+    assert c.ranges()["distance"] == (0.3, 0.5)
     assert c.ranges()["heading_deg"] == start_ranges(0.0)["heading_deg"]
     c.record(True)
-    assert c.ranges()["distance"] == pytest.approx((0.55, 2.1))  # halfway to (1, 4)
+    assert c.ranges()["distance"] == pytest.approx((0.65, 2.25))  # halfway to (1, 4)
     c.record(True)
     assert c.ranges() == start_ranges(1.0)
     assert StartCurriculum().ranges() == start_ranges(0.0)  # the default first level

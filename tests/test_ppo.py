@@ -134,7 +134,7 @@ def test_ppo_rejects_bad_options(tmp_path, ppo_args):
     with pytest.raises(SystemExit, match="--curriculum-first-distance: .* got \\(0.05, 0.2\\)"):
         main(ppo_args(tmp_path, curriculum_first_distance=(0.05, 0.2)))
     with pytest.raises(SystemExit, match="--curriculum-first-distance needs the start curr"):
-        main(ppo_args(tmp_path, curriculum=False, curriculum_first_distance=(0.1, 0.2)))
+        main(ppo_args(tmp_path, curriculum=False, curriculum_first_distance=(0.3, 0.5)))
     with pytest.raises(SystemExit, match="less than one iteration"):
         main(ppo_args(tmp_path, total_timesteps=4))
     with pytest.raises(SystemExit, match="--learning-rate must be > 0"):

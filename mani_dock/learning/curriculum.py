@@ -9,8 +9,8 @@ never finds. In 300-step episodes straight ahead of the station the untrained po
 dock from 48 % of starts 0.1-0.2 m out, 20 % at 0.2-0.3 m, 2.5 % at 0.3-0.5 m and none of 40 at
 0.5-0.7 m or at 0.7-1.0 m (`results/random_docking.jsonl`, printed by the command in
 `scripts/random_docking.py`), so the first level starts close and what is learned there carries
-outwards: 0.3-0.5 m by default, nearer with `StartCurriculum.first_distance` (which made the first
-docking sure but ended lower, docs/experiments.md). The evaluation always uses the full region.
+outwards: 0.1-0.2 m by default, where the first docking is sure (from 0.3-0.5 m it came at one
+seed of three; docs/experiments.md). The evaluation always uses the full region.
 
 From random weights, obstacles placed on the line at once left the cluttered tasks sparse again:
 in 75k steps with them in, no cluttered episode docked (`results/fig5_obstacle_attempts.json`).
@@ -40,7 +40,7 @@ FULL_HEADING_DEG = float(_DEFAULTS["start_heading_deg"].default[1])
 # the env's nearest start: twice its default docking radius
 MIN_START_DISTANCE = 2 * float(_DEFAULTS["success_distance"].default)
 # level 0: close, on the station's normal, facing it (the distance: first_distance's default)
-EASY_DISTANCE = (0.3, 0.5)
+EASY_DISTANCE = (0.1, 0.2)
 EASY_BEARING_DEG = 5.0
 EASY_HEADING_DEG = 5.0
 # the task's obstacle offset from the start-to-station line, and the obstacle curriculum's first
