@@ -1,6 +1,6 @@
 """Where a policy docks and where it fails, by the start's geometry, from `evaluate` folders.
 
-    .venv/bin/python scripts/success_by_start.py results/eval/ppo_paper_model_obstacles0 \
+    .venv/bin/python scripts/success_by_start.py results/eval/ppo_paper_demote_model_obstacles0 \
         results/eval/bc_sd_oracle_obstacles0
 
 For each folder, the share of tasks docked (and crashed) by |bearing| off the station's normal,

@@ -15,11 +15,11 @@ seed of three; docs/experiments.md). The evaluation always uses the full region.
 From random weights, obstacles placed on the line at once left the cluttered tasks sparse again:
 in 75k steps with them in, no cluttered episode docked (`results/fig5_obstacle_attempts.json`).
 The obstacle curriculum's first level stands them 1.0-1.2 m off the line, out of the way of the
-obstacle-free policy's paths: `models/ppo_paper.pt` docked 15 of 20 such tasks and hit no
-obstacle, where at 0.6-0.8 m it hit one in 13 of 20, and on the line in 17 (its paths curve in
-from a start's heading offset; `results/obstacle_offsets_ppo_paper.jsonl`, printed by
+obstacle-free policy's paths: `models/ppo_paper.pt` as at 7d35188 docked 15 of 20 such tasks and
+hit no obstacle, where at 0.6-0.8 m it hit one in 13 of 20, and on the line in 17 (its paths
+curve in from a start's heading offset; `results/obstacle_offsets_ppo_paper.jsonl`, printed by
 `python scripts/obstacle_offsets.py --checkpoint models/ppo_paper.pt --offsets 0 0.2 0.6 0.8 1
-1.2`). So the policy first docks beside them, then round them as they move in.
+1.2` on that file). So the policy first docks beside them, then round them as they move in.
 """
 
 from __future__ import annotations
