@@ -121,8 +121,8 @@ class Args:
     num_envs: int = 4
     """parallel envs: processes on the CPU (4 beat 2 on a 2-core machine), or one GPU batch"""
     num_steps: int = 512
-    """rollout length per env per iteration: a batch of 2048 steps (at 512, the policy docked
-    ~20 points less; docs/experiments.md)"""
+    """rollout length per env per iteration: with 4 envs a batch of 2048 steps (batches of 512
+    docked ~20 points less from the 0.1-0.2 m first level; docs/experiments.md)"""
     total_timesteps: int = 358_400
     """the paper's budget: 350k env steps (175 iterations of 2048)"""
     learning_rate: float = 3e-4
