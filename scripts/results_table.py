@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import sys
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 
 import tyro
@@ -48,13 +49,18 @@ COLUMNS = (
 HEADER += "| " + " | ".join(COLUMNS) + " |\n|" + " --- |" * len(COLUMNS) + "\n"
 
 
+@cache
+def _digest_today(path: Path) -> str:
+    return file_digest(path)  # once per file: many folders name the same shipped policy
+
+
 def earlier_weights(config: dict) -> str | None:
     """The digest of the weights a folder evaluated when the `models/` file it names now holds
     others (a policy shipped before, in git history); None when they are today's file's."""
     path, digest = config.get("checkpoint", "None"), config.get("checkpoint_sha256")
     if not path.startswith("models/") or digest is None or not (ROOT / path).is_file():
         return None
-    return None if file_digest(ROOT / path) == digest else digest[:8]
+    return None if _digest_today(ROOT / path) == digest else digest[:8]
 
 
 def command(config: dict, episodes: int, folder: str) -> str:
@@ -96,8 +102,7 @@ def row(folder: Path) -> str:
     on_file = len(read_episodes(folder / "episodes.csv"))
     summary_path = folder / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else None
-    policy = config["checkpoint"] if config["checkpoint"] != "None" else config["policy"]
-    policy = f"`{policy}`"
+    policy = f"`{config['checkpoint'] if config['checkpoint'] != 'None' else config['policy']}`"
     if earlier := earlier_weights(config):
         policy += f" at `{earlier}`"  # the file as it was then, not as shipped today
     shield = "yes" if parse_shield_entry(config.get("shield"))[0] else "no"

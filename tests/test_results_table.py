@@ -30,28 +30,28 @@ def test_a_rows_command_gives_back_its_folders_config(tmp_path):
         assert again.episodes == 4 and again.out == Path("results/eval/x")
 
 
-def test_an_unfinished_folder_is_listed_without_figures(tmp_path, monkeypatch):
+def _table_of_one_folder(tmp_path, monkeypatch, summary: dict | None = None) -> str:
+    """The table of one evaluation folder with no episodes on file, and `summary` if given."""
     folder = tmp_path / "eval" / "run"
     folder.mkdir(parents=True)
     config = evaluate._config(evaluate.Args(checkpoint=Path("models/bc_sd.pt")))
     (folder / "config.json").write_text(json.dumps(config))
     (folder / "episodes.csv").write_text("")
+    if summary is not None:
+        (folder / "summary.json").write_text(json.dumps(summary))
     monkeypatch.setattr(results_table, "ROOT", tmp_path)
-    text = results_table.table(tmp_path / "eval")
-    assert "0 on file, unfinished" in text
+    return results_table.table(tmp_path / "eval")
+
+
+def test_an_unfinished_folder_is_listed_without_figures(tmp_path, monkeypatch):
+    assert "0 on file, unfinished" in _table_of_one_folder(tmp_path, monkeypatch)
 
 
 def test_a_folder_where_nothing_docked_is_listed_without_a_time(tmp_path, monkeypatch):
-    folder = tmp_path / "eval" / "run"
-    folder.mkdir(parents=True)
-    config = evaluate._config(evaluate.Args(checkpoint=Path("models/bc_sd.pt")))
-    (folder / "config.json").write_text(json.dumps(config))
-    (folder / "episodes.csv").write_text("")
     summary = dict(episodes=2, success_rate=0.0, collision_rate=1.0, mean_time_s=None)
-    (folder / "summary.json").write_text(json.dumps(summary))
-    monkeypatch.setattr(results_table, "ROOT", tmp_path)
-    assert "| 2 | 0.0 (0.0-" in results_table.table(tmp_path / "eval")
-    assert "| none docked |" in results_table.table(tmp_path / "eval")
+    text = _table_of_one_folder(tmp_path, monkeypatch, summary)
+    assert "| 2 | 0.0 (0.0-" in text
+    assert "| none docked |" in text
 
 
 def test_a_folder_of_weights_since_replaced_names_their_digest(tmp_path, monkeypatch):
