@@ -153,6 +153,9 @@ class Args:
     init_from: Path | None = None
     """start a new run from these policy weights (a policy.pt of mani_dock.bc or mani_dock.ppo)
     instead of random ones"""
+    privileged_critic: bool = False
+    """the critic also reads the robot's true pose at the station (an asymmetric actor-critic;
+    the policy never does, and deploys on its sensors alone): an addition to the paper"""
     critic_warmup_iters: int = 0
     """the first iterations fit the critic's head alone on the policy's fixed features and
     leave the policy as it is: a policy from --init-from starts with an untrained critic, whose
@@ -275,6 +278,7 @@ def env_config(args: Args, control_mode: str) -> EnvConfig:
         detection_memory=args.detection_memory,
         laser_memory=args.laser_memory,
         shield=args.shield,
+        privileged=args.privileged_critic,
         reward_mode="normalized_dense" if args.reward == "shaped" else "sparse",
         sim_backend=args.sim_backend,
         env_kwargs=kwargs | args.env_kwargs,
@@ -295,6 +299,10 @@ def main(args: Args) -> dict:
         raise SystemExit("--collision-penalty must be >= 0 and --train-episode-steps positive")
     if args.reward_max_steps <= 0:
         raise SystemExit(f"--reward-max-steps must be positive, got {args.reward_max_steps}")
+    if args.init_from is not None and args.privileged_critic:
+        raise SystemExit("--privileged-critic trains its critic from scratch: not with --init-from")
+    if args.privileged_critic and args.env_id != DOCK_ENV_ID:
+        raise SystemExit(f"--privileged-critic reads MobileDock-v1's dock_pose: not {args.env_id}")
     if args.init_from is not None and args.resume:
         raise SystemExit("--init-from starts a new run; --resume continues one from its ckpt")
     if args.bc_steps < 0:
@@ -432,7 +440,12 @@ def main(args: Args) -> dict:
         image_hw,
         obs_space["state"].shape[0],
         envs.single_action_space,
-        **network_options(args.near_range_m, args.laser_memory, obs_space["state"].shape[0]),
+        **network_options(
+            args.near_range_m,
+            args.laser_memory,
+            obs_space["state"].shape[0],
+            args.privileged_critic,
+        ),
     ).to(device)
     spec = ObsSpec.of_space(obs_space, **wanted.options())
     if demos is not None:
@@ -525,6 +538,8 @@ def main(args: Args) -> dict:
     detected, extrinsic = (torch.zeros((t_len, n), device=device) for _ in range(2))
     rgb_buf = torch.zeros((t_len, n, *obs_space["rgb"].shape), dtype=torch.uint8, device=device)
     state_buf = torch.zeros((t_len, n, obs_space["state"].shape[0]), device=device)
+    # the critic's privileged input, when it has one (0 columns otherwise)
+    privileged_buf = torch.zeros((t_len, n, agent.privileged_dim), device=device)
     act_shape = envs.single_action_space.shape
     actions = torch.zeros((t_len, n, *act_shape), device=device)
     logprobs, rewards, dones, values, final_values = (
@@ -545,6 +560,8 @@ def main(args: Args) -> dict:
             optimizer.param_groups[0]["lr"] = args.learning_rate * (1 - iteration / iterations)
         for step in range(t_len):
             rgb_buf[step], state_buf[step], dones[step] = obs["rgb"], obs["state"], next_done
+            if agent.privileged_dim:
+                privileged_buf[step] = obs["privileged"]
             resets_begin_in = next_cell  # an env that ends its episode this step restarts here
             with torch.no_grad():
                 action, logp, _, value = agent.act(obs)
@@ -602,6 +619,7 @@ def main(args: Args) -> dict:
                 args.gae_lambda,
             )
         b_rgb, b_state = rgb_buf.flatten(0, 1), state_buf.flatten(0, 1)
+        b_privileged = privileged_buf.flatten(0, 1)
         b_actions, b_logprobs = actions.flatten(0, 1), logprobs.flatten(0, 1)
         b_adv, b_returns, b_values = advantages.flatten(), returns.flatten(), values.flatten()
         mb = batch // args.num_minibatches
@@ -613,6 +631,8 @@ def main(args: Args) -> dict:
             for start in range(0, batch, mb):
                 idx = order[start : start + mb]
                 minibatch = {"rgb": b_rgb[idx], "state": b_state[idx]}
+                if agent.privileged_dim:
+                    minibatch["privileged"] = b_privileged[idx]
                 if warmup:
                     newvalue = agent.value(minibatch, detach_features=True)
                 else:
@@ -649,7 +669,7 @@ def main(args: Args) -> dict:
             if not warmup and args.target_kl and approx_kl > args.target_kl:
                 break
         # new observation statistics only between updates, so each update's ratios are exact
-        agent.state_norm.update(b_state)
+        agent.update_norms({"state": b_state, "privileged": b_privileged})
         var_y = b_returns.var()
         explained = float("nan") if var_y == 0 else 1 - (b_returns - b_values).var() / var_y
         if dock:

@@ -37,19 +37,30 @@ def test_within_an_episode_it_is_the_usual_lambda_return():
 def test_the_vector_env_gives_the_last_observation_of_an_episode_it_reset():
     from mani_dock.learning.envs import DockVectorEnv, EnvConfig
 
-    config = EnvConfig(num_envs=1, env_kwargs=dict(max_episode_steps=3, furniture=0))
+    config = EnvConfig(
+        num_envs=1, privileged=True, env_kwargs=dict(max_episode_steps=3, furniture=0)
+    )
     envs = DockVectorEnv(config, torch.device("cpu"))
     try:
         obs = envs.reset(seed=4)
+        assert obs["privileged"].shape == (1, 4)  # the station in the robot's frame, cos, sin
+        assert torch.allclose(obs["privileged"][:, 2:].norm(dim=1), torch.ones(1))
         forward = torch.tensor([[0.5, 0.0, 0.0]])
+        poses = [obs["privileged"]]
         for _ in range(2):
             out = envs.step(forward)
             assert torch.equal(out["final_obs"]["state"], out["obs"]["state"])  # no episode ended
+            assert torch.equal(out["final_obs"]["privileged"], out["obs"]["privileged"])
+            poses.append(out["obs"]["privileged"])
         out = envs.step(forward)
         assert bool(out["truncated"][0]) and not bool(out["terminated"][0])
         # the new episode's first observation in obs, where the old one got to in final_obs
         assert not torch.equal(out["final_obs"]["rgb"], out["obs"]["rgb"])
         assert not torch.equal(out["final_obs"]["state"], out["obs"]["state"])
         assert not torch.equal(obs["rgb"], out["final_obs"]["rgb"])  # it drove 1.5 s
+        # the pose the old episode ended at: one more 0.1 s step from the last (<= 5 cm at
+        # 0.5 m/s), where the new start is elsewhere
+        step = (out["final_obs"]["privileged"][:, :2] - poses[-1][:, :2]).norm()
+        assert 0 < step < 0.06 < (out["obs"]["privileged"][:, :2] - poses[-1][:, :2]).norm()
     finally:
         envs.close()

@@ -104,3 +104,25 @@ def test_sampled_actions_are_sent_clipped_and_kept_for_their_log_prob():
     discrete = DockingAgent((48, 64), 4, gym.spaces.MultiDiscrete([3, 3, 3]))
     index = torch.tensor([[2, 0, 1]])
     assert torch.equal(discrete.env_action(index), index)
+
+
+def test_a_privileged_critic_reads_the_pose_and_the_actor_never_does():
+    space = gym.spaces.Box(-np.ones(3, np.float32), np.ones(3, np.float32))
+    agent = DockingAgent((48, 64), 4, space, privileged_dim=4)
+    obs = {"rgb": torch.zeros(2, 48, 64, 3, dtype=torch.uint8), "state": torch.zeros(2, 4)}
+    near = {**obs, "privileged": torch.tensor([[0.3, 0.0, 1.0, 0.0]] * 2)}
+    far = {**obs, "privileged": torch.tensor([[3.0, 1.0, 0.7, 0.7]] * 2)}
+    with torch.no_grad():
+        assert not torch.allclose(agent.value(near), agent.value(far))
+        a_near, logp_near, _, v_near = agent.act(near, deterministic=True)
+        a_far, logp_far, _, _ = agent.act(far, deterministic=True)
+        a_alone, _, _, v_alone = agent.act(obs, deterministic=True)  # deployed: sensors only
+    assert torch.equal(a_near, a_far) and torch.equal(a_near, a_alone)
+    assert torch.equal(logp_near, logp_far) and v_alone is None
+    assert torch.allclose(v_near, agent.value(near))
+    with pytest.raises(KeyError, match="privileged"):
+        agent.value(obs)
+    agent.update_norms({"state": torch.randn(8, 4), "privileged": 5 + torch.randn(8, 4)})
+    assert agent.privileged_norm.mean.min() > 3  # its statistics merge as the state's do
+    assert "privileged_norm.mean" in agent.state_dict()
+    assert not hasattr(DockingAgent((48, 64), 4, space), "privileged_mlp")  # off by default

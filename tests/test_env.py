@@ -297,6 +297,8 @@ def test_success_at_dock_pose_and_sparse_reward(state_env):
     _, reward, terminated, _, info = state_env.step(np.array([0.05, 0.0, 0.0], np.float32))
     assert bool(info["success"]) and not bool(info["fail"]) and bool(terminated)
     assert float(reward) == 1.0
+    x, y, cos, sin = info["dock_pose"].reshape(4).tolist()  # privileged: straight ahead, aligned
+    assert 0 < x < 0.5 and abs(y) < 0.02 and cos > 0.99 and abs(sin) < 0.1
     # squint by 20 degrees: no longer docked
     u.agent.robot.set_qpos(_docked_qpos(u, dx=-0.05, yaw=math.radians(20)))
     u.agent.controller.reset()

@@ -256,6 +256,30 @@ def test_ppo_with_behaviour_cloning_and_its_policy_evaluates(tmp_path, demos, pp
         evaluate(EvalArgs(checkpoint=tmp_path / "other.pt", episodes=1, out=tmp_path / "f"))
 
 
+def test_a_privileged_critic_trains_and_its_policy_deploys_on_sensors_alone(tmp_path, ppo_args):
+    from mani_dock.evaluate import Args as EvalArgs
+    from mani_dock.evaluate import main as evaluate
+
+    main(ppo_args(tmp_path, privileged_critic=True))  # its periodic evaluation runs too
+    state = torch.load(tmp_path / "tiny" / "ckpt.pt", weights_only=True)
+    assert state["agent"]["privileged_norm.count"] > 32  # the rollouts' poses reached the critic
+    with pytest.raises(SystemExit, match="made with privileged_critic="):
+        main(ppo_args(tmp_path, total_timesteps=48, resume=True))
+    summary = evaluate(
+        EvalArgs(
+            checkpoint=tmp_path / "tiny" / "policy.pt",
+            episodes=1,
+            time_limit_s=1.0,
+            out=tmp_path / "e",
+        )
+    )  # the evaluation's env has no privileged pose: the actor does not need one
+    assert summary["episodes"] == 1
+    with pytest.raises(SystemExit, match="--privileged-critic trains its critic from scratch"):
+        main(
+            ppo_args(tmp_path / "b", privileged_critic=True, init_from=Path("models/ppo_paper.pt"))
+        )
+
+
 def test_behaviour_cloning_options_are_checked(tmp_path, demos, ppo_args):
     with pytest.raises(SystemExit, match="--bc-demos"):
         main(ppo_args(tmp_path, bc_coef=0.5))

@@ -1,6 +1,7 @@
 """The paper's policy network: the CNN of Mnih et al. on the head camera, a small MLP on the
 laser ranges, detection vector and proprioception, then actor and critic heads. Optionally a
-second MLP on the laser's proximity (how far inside `near_range_m` each beam's return is)."""
+second MLP on the laser's proximity (how far inside `near_range_m` each beam's return is), and
+a privileged MLP that only the critic reads (an asymmetric actor-critic)."""
 
 from __future__ import annotations
 
@@ -82,7 +83,13 @@ class DockingAgent(nn.Module):
     standardized ranges in metres barely move when one obstacle comes within a metre of a
     mostly open scan, and a clone then drives straight into it; proximity is 0 for the open
     scan and grows to 1 at the robot. With `laser_memory` columns too (the env's memory of
-    recent scans all round the base), their proximity joins the laser's in that MLP."""
+    recent scans all round the base), their proximity joins the laser's in that MLP.
+
+    With `privileged_dim` > 0 the critic also reads `obs["privileged"]` (the robot's true pose
+    at the station, in training only) through its own MLP, as in asymmetric actor-critic (Pinto
+    et al., 2018): the value of a pose the camera sees only as a skewed pattern is then learned
+    from the pose itself. The actor never reads it, so the policy deploys on its sensors alone,
+    and `act` without it returns no value."""
 
     def __init__(
         self,
@@ -93,8 +100,11 @@ class DockingAgent(nn.Module):
         near_range_m: float = 0.0,
         laser: tuple[int, int] | None = None,
         laser_memory: tuple[int, int] | None = None,
+        privileged_dim: int = 0,
     ):
         super().__init__()
+        if privileged_dim < 0:
+            raise ValueError(f"privileged_dim must be >= 0, got {privileged_dim}")
         if near_range_m < 0 or (near_range_m > 0 and laser is None):
             raise ValueError("near_range_m must be >= 0, and > 0 needs the laser's columns")
         if laser_memory is not None and near_range_m <= 0:
@@ -109,7 +119,18 @@ class DockingAgent(nn.Module):
             self.near_mlp = nn.Sequential(layer_init(nn.Linear(beams, 128)), nn.Tanh())
             width += 128
         self.trunk = nn.Sequential(layer_init(nn.Linear(width, hidden)), nn.ReLU())
-        self.critic = layer_init(nn.Linear(hidden, 1), std=1.0)
+        self.privileged_dim = privileged_dim
+        critic_width = hidden
+        if privileged_dim:
+            self.privileged_norm = RunningNorm(privileged_dim)
+            self.privileged_mlp = nn.Sequential(
+                layer_init(nn.Linear(privileged_dim, 128)),
+                nn.Tanh(),
+                layer_init(nn.Linear(128, 128)),
+                nn.Tanh(),
+            )
+            critic_width += 128
+        self.critic = layer_init(nn.Linear(critic_width, 1), std=1.0)
         self.discrete = hasattr(action_space, "nvec")
         if self.discrete:
             self.branches = [int(n) for n in np.asarray(action_space.nvec).reshape(-1)]
@@ -139,7 +160,21 @@ class DockingAgent(nn.Module):
         """The critic's estimate; `detach_features` trains the critic head alone (its warm-up
         on a cloned policy's features, which it must not move)."""
         h = self.features(obs)
-        return self.critic(h.detach() if detach_features else h).squeeze(-1)
+        return self._value(h.detach() if detach_features else h, obs)
+
+    def _value(self, h: torch.Tensor, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        if self.privileged_dim:
+            if "privileged" not in obs:
+                raise KeyError("this critic reads obs['privileged'] (EnvConfig.privileged)")
+            p = self.privileged_mlp(self.privileged_norm(obs["privileged"]))
+            h = torch.cat([h, p], 1)
+        return self.critic(h).squeeze(-1)
+
+    def update_norms(self, obs: dict[str, torch.Tensor]) -> None:
+        """Merge a batch of observations into the running statistics of the vector inputs."""
+        self.state_norm.update(obs["state"])
+        if self.privileged_dim:
+            self.privileged_norm.update(obs["privileged"])
 
     def _dist(self, h: torch.Tensor):
         if self.discrete:
@@ -180,7 +215,8 @@ class DockingAgent(nn.Module):
         return torch.clamp(action, low, self.action_center + self.action_scale)
 
     def act(self, obs, action: torch.Tensor | None = None, deterministic: bool = False):
-        """(action, log-prob, entropy, value); with `action` given, that action's log-prob."""
+        """(action, log-prob, entropy, value); with `action` given, that action's log-prob.
+        The value is None for a privileged critic given no `obs["privileged"]` (deployment)."""
         h = self.features(obs)
         dist = self._dist(h)
         if self.discrete:
@@ -195,4 +231,5 @@ class DockingAgent(nn.Module):
                 action = dist.mean if deterministic else dist.sample()
             logp = dist.log_prob(action).sum(-1)
             entropy = dist.entropy().sum(-1)
-        return action, logp, entropy, self.critic(h).squeeze(-1)
+        value = None if self.privileged_dim and "privileged" not in obs else self._value(h, obs)
+        return action, logp, entropy, value

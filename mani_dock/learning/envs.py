@@ -4,9 +4,10 @@ vectorized ones learning runs on (`DockVectorEnv`).
 CPU: one ManiSkill env per process (`CPUGymWrapper`) in a gymnasium `AsyncVectorEnv`;
 GPU: `num_envs` parallel envs on `physx_cuda` with batched rendering (`ManiSkillVectorEnv`).
 Both give the same thing above them: dict observations `{"rgb": (N, H, W, 3) uint8,
-"state": (N, D) float}` as torch tensors on the learner's device, auto-reset in the same step
-(the observations the step ended on, the finished episodes' last ones, in `final_obs`), and
-per-episode metrics.
+"state": (N, D) float}` as torch tensors on the learner's device (with `EnvConfig.privileged`,
+`"privileged": (N, 4)`, the task's true `dock_pose`, which only a critic may read), auto-reset in
+the same step (the observations the step ended on, the finished episodes' last ones, in
+`final_obs`), and per-episode metrics.
 """
 
 from __future__ import annotations
@@ -49,6 +50,9 @@ class EnvConfig:
     (`mani_dock.task.shield.LaserShield`)"""
     shield_margin: float = 0.01
     """m the shield keeps between the base and what the laser has seen"""
+    privileged: bool = False
+    """`DockVectorEnv` adds the robot's true pose at the station (MobileDock-v1's info
+    `dock_pose`) to its observations as "privileged", for an asymmetric critic"""
     obs_mode: str = "rgb"
     """MobileDock-v1's obs mode (the learning envs flatten "rgb" into {"rgb", "state"})"""
     env_kwargs: dict = field(default_factory=dict)
@@ -202,22 +206,30 @@ class DockVectorEnv:
         self.single_observation_space = self.env.single_observation_space
 
     def _to_torch(self, obs) -> dict[str, torch.Tensor]:
-        return {
-            k: torch.as_tensor(np.asarray(v) if not torch.is_tensor(v) else v).to(self.device)
-            for k, v in obs.items()
-        }
+        return {k: self._tensor(v) for k, v in obs.items()}
 
     def reset(self, seed: int):
-        obs, _ = self.env.reset(
+        obs, info = self.env.reset(
             seed=[seed + i for i in range(self.num_envs)] if not self.gpu else seed
         )
-        return self._to_torch(obs)
+        return self._with_privileged(self._to_torch(obs), info)
+
+    def _with_privileged(self, obs: dict[str, torch.Tensor], info) -> dict[str, torch.Tensor]:
+        """`obs` with the info's true `dock_pose` as "privileged", when the config asks for it."""
+        if self.config.privileged:
+            obs["privileged"] = self._tensor(info["dock_pose"]).float()
+        return obs
+
+    def _tensor(self, value) -> torch.Tensor:
+        return torch.as_tensor(np.asarray(value) if not torch.is_tensor(value) else value).to(
+            self.device
+        )
 
     def step(self, action: torch.Tensor):
         act = action if self.gpu else action.cpu().numpy()
         obs, reward, terminated, truncated, info = self.env.step(act)
         out = dict(
-            obs=self._to_torch(obs),
+            obs=self._with_privileged(self._to_torch(obs), info),
             reward=torch.as_tensor(
                 np.asarray(reward.cpu() if torch.is_tensor(reward) else reward), dtype=torch.float32
             ).to(self.device),
@@ -239,7 +251,9 @@ class DockVectorEnv:
             if "final_observation" not in info:
                 return obs
             mask = torch.as_tensor(info["_final_observation"], device=self.device)
-            final = self._to_torch(info["final_observation"])
+            final = self._with_privileged(
+                self._to_torch(info["final_observation"]), info["final_info"]
+            )
             return {k: torch.where(_rows(mask, v), final[k], v) for k, v in obs.items()}
         finals = info.get("final_obs")
         if finals is None:
@@ -247,8 +261,11 @@ class DockVectorEnv:
         out = {k: v.clone() for k, v in obs.items()}
         for i, last in enumerate(finals):
             if last is not None:
-                for k in out:
+                for k in last:
                     out[k][i] = torch.as_tensor(np.asarray(last[k])).to(self.device)
+                if self.config.privileged:
+                    pose = info["final_info"]["dock_pose"][i]
+                    out["privileged"][i] = torch.as_tensor(np.asarray(pose)).to(self.device)
         return out
 
     def _finished(self, info) -> list[dict]:

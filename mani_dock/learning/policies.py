@@ -19,6 +19,7 @@ from mani_dock.learning.envs import (
     laser_memory_columns,
 )
 from mani_dock.learning.obs_spec import ObsSpec
+from mani_dock.task.dock_env import DOCK_POSE_DIM
 from mani_dock.task.robot import Giraff
 
 POLICY_FORMAT = "mani_dock.policy/1"
@@ -29,15 +30,22 @@ def policy_payload(agent: DockingAgent, args: dict, spec: ObsSpec) -> dict:
     return dict(format=POLICY_FORMAT, agent=agent.state_dict(), args=args, obs_spec=spec.to_dict())
 
 
-def network_options(near_range_m: float, laser_memory: bool = False, state_dim: int = 0) -> dict:
+def network_options(
+    near_range_m: float,
+    laser_memory: bool = False,
+    state_dim: int = 0,
+    privileged_critic: bool = False,
+) -> dict:
     """`DockingAgent`'s options for a laser proximity branch of `near_range_m` (0: none), which
-    with `laser_memory` also reads the memory's sectors of a `state_dim`-column state."""
+    with `laser_memory` also reads the memory's sectors of a `state_dim`-column state, and for a
+    critic that also reads the task's true `dock_pose`."""
     if laser_memory and near_range_m <= 0:
         raise SystemExit("--laser-memory feeds the proximity branch: it needs --near-range-m")
     return dict(
         near_range_m=near_range_m,
         laser=laser_columns() if near_range_m > 0 else None,
         laser_memory=laser_memory_columns(state_dim) if laser_memory else None,
+        privileged_dim=DOCK_POSE_DIM if privileged_critic else 0,
     )
 
 
@@ -100,7 +108,10 @@ class PPOPolicy:
             space["state"].shape[0],
             actions,
             **network_options(
-                saved_near_range(self.args), self.laser_memory, space["state"].shape[0]
+                saved_near_range(self.args),
+                self.laser_memory,
+                space["state"].shape[0],
+                str(self.args.get("privileged_critic", False)) == "True",
             ),
         ).to(self.device)
         self.agent.load_state_dict(self.state["agent"])

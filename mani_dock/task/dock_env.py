@@ -54,6 +54,7 @@ from mani_dock.task.sensors import (
 CONTROL_FREQ = 10  # Hz
 EPISODE_SECONDS = 100.0  # the paper's evaluation budget per docking task
 MAX_EPISODE_STEPS = int(EPISODE_SECONDS * CONTROL_FREQ)
+DOCK_POSE_DIM = 4  # MobileDock-v1.dock_pose: the station's x, y in the robot's frame, cos, sin
 # 2: actions clipped to the box, every obstacle placed, scans placed by odometry
 TASK_REVISION = 2
 
@@ -623,6 +624,7 @@ class MobileDockEnv(BaseEnv):
             fail=collision,
             dock_distance=distance,
             dock_heading_error=heading,
+            dock_pose=self.dock_pose(),
             collision_force=other_force,
             obstacles_placed=self.obstacles_placed,
         )
@@ -752,17 +754,23 @@ class MobileDockEnv(BaseEnv):
             extra["laser_memory"] = self._laser_memory.features(self.odometry_pose)
         self._pending_lidar = self._pending_detection = None
         if self.obs_mode_struct.use_state:
-            pose2d = self.agent.base_pose_2d
-            heading = geometry.wrap_angle(self.docking_heading - pose2d[:, 2])
-            extra["dock_pose"] = torch.cat(
-                [
-                    geometry.world_to_robot(self.dock_xy.expand(self.num_envs, 2), pose2d),
-                    torch.cos(heading)[:, None],
-                    torch.sin(heading)[:, None],
-                ],
-                1,
-            )
+            extra["dock_pose"] = self.dock_pose()
         return extra
+
+    def dock_pose(self) -> torch.Tensor:
+        """(N, 4) privileged: the station in the robot's frame (x, y in metres) and the cos and
+        sin of the turn still to make onto the docking heading. In the state obs modes' `extra`
+        and in every step's info (for an asymmetric critic; a sensor policy never reads it)."""
+        pose2d = self.agent.base_pose_2d
+        heading = geometry.wrap_angle(self.docking_heading - pose2d[:, 2])
+        return torch.cat(
+            [
+                geometry.world_to_robot(self.dock_xy.expand(self.num_envs, 2), pose2d),
+                torch.cos(heading)[:, None],
+                torch.sin(heading)[:, None],
+            ],
+            1,
+        )
 
     # ------------------------------------------------------------------ rewards
     def compute_sparse_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
