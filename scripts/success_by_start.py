@@ -1,11 +1,13 @@
 """Where a policy docks and where it fails, by the start's geometry, from `evaluate` folders.
 
     .venv/bin/python scripts/success_by_start.py results/eval/ppo_paper_demote_model_obstacles0 \
-        results/eval/bc_sd_oracle_obstacles0
+        results/eval/bc_sd_oracle_obstacles0 [--episodes 200]
 
 For each folder, the share of tasks docked (and crashed) by |bearing| off the station's normal,
 by |heading offset| and by start distance, and the median speed of the docked tasks (start
-distance over time to dock). Prints a line per folder and bin and, last, JSON of the same.
+distance over time to dock); with `--episodes N`, of its first N tasks (task index < N), so
+folders of different lengths compare on the same tasks. Prints a line per folder and bin and,
+last, JSON of the same.
 """
 
 from __future__ import annotations
@@ -57,12 +59,18 @@ def summary(rows: list[dict]) -> dict:
 @dataclass
 class Args:
     folders: tyro.conf.Positional[tuple[Path, ...]]
+    episodes: int | None = None
+    """only the first this many tasks of each folder (all of them by default)"""
 
 
 def main(args: Args) -> dict:
+    if args.episodes is not None and args.episodes <= 0:
+        raise SystemExit(f"--episodes must be positive, got {args.episodes}")
     result = {}
     for folder in args.folders:
         rows = read_episodes(folder / "episodes.csv")
+        if args.episodes is not None:
+            rows = [r for r in rows if r["episode"] < args.episodes]
         if not rows:
             raise SystemExit(f"{folder} holds no episodes (a mani_dock.evaluate folder)")
         s = result[str(folder)] = summary(rows)

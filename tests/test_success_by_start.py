@@ -44,3 +44,31 @@ def test_an_empty_bin_has_no_rates_and_the_summary_has_the_speed_of_docked_tasks
 def test_a_folder_without_episodes_is_refused(tmp_path):
     with pytest.raises(SystemExit, match="holds no episodes"):
         success_by_start.main(success_by_start.Args(folders=(tmp_path,)))
+
+
+def test_episodes_keeps_the_first_tasks_of_a_folder(tmp_path):
+    from mani_dock.learning.evaluation import EPISODE_FIELDS
+
+    lines = [",".join(EPISODE_FIELDS)]
+    for i in range(4):  # tasks 0-1 docked from 2 m, tasks 2-3 crashed
+        row = dict(
+            episode=i,
+            seed=100000 + i,
+            initial_distance_m=2.0,
+            initial_bearing_deg=5.0,
+            initial_heading_offset_deg=0.0,
+            obstacles_placed=0,
+            success=i < 2,
+            collision=i >= 2,
+            steps=50,
+            time_s=5.0,
+            **{"return": 1.0},
+        )
+        lines.append(",".join(str(row[k]) for k in EPISODE_FIELDS))
+    (tmp_path / "episodes.csv").write_text("\n".join(lines) + "\n")
+    every = success_by_start.main(success_by_start.Args(folders=(tmp_path,)))[str(tmp_path)]
+    first = success_by_start.main(success_by_start.Args(folders=(tmp_path,), episodes=2))
+    assert every["tasks"] == 4 and every["docked"] == 0.5
+    assert first[str(tmp_path)]["tasks"] == 2 and first[str(tmp_path)]["docked"] == 1.0
+    with pytest.raises(SystemExit, match="--episodes must be positive"):
+        success_by_start.main(success_by_start.Args(folders=(tmp_path,), episodes=0))
