@@ -264,8 +264,7 @@ class DockVectorEnv:
                 for k in last:
                     out[k][i] = torch.as_tensor(np.asarray(last[k])).to(self.device)
                 if self.config.privileged:
-                    pose = info["final_info"]["dock_pose"][i]
-                    out["privileged"][i] = torch.as_tensor(np.asarray(pose)).to(self.device)
+                    out["privileged"][i] = self._tensor(info["final_info"]["dock_pose"][i])
         return out
 
     def _finished(self, info) -> list[dict]:
