@@ -35,10 +35,11 @@ train: setup
 # The paper's two baselines, the same recipe on the sparse reward: plain PPO, and PPO + BC on
 # 300 noisy-expert (DART) demonstrations of the training scenario; then Fig. 5 of the three
 # runs and the baselines' evaluations as `make train`'s, into their run folders. Their shipped
-# runs predate the recipe's curriculum and batch, so they keep the options they were made with.
+# runs predate the recipe's curriculum, batch and GAE lambda, so they keep the options they
+# were made with.
 DEMOS := data/demos/expert.npz
 BASELINE := --curriculum-demote-at 0 --curriculum-first-distance 0.3 0.5 --num-steps 128 \
-	--num-minibatches 4
+	--num-minibatches 4 --gae-lambda 0.95
 EXPERT := $(PY) -m mani_dock.expert --action-noise 0.3 --detection-memory
 
 $(DEMOS): | setup

@@ -128,7 +128,10 @@ class Args:
     learning_rate: float = 3e-4
     anneal_lr: bool = True
     gamma: float = 0.99
-    gae_lambda: float = 0.95
+    gae_lambda: float = 0.98
+    """GAE's lambda: at 0.98 an advantage weighs a reward 50 steps on by 0.22 (at 0.95 by 0.05),
+    which reaches the curve onto the station's normal (three seeds at 0.95 docked 6 points less
+    on the mean; docs/experiments.md)"""
     num_minibatches: int = 8
     """of 256 steps each, with the default batch"""
     update_epochs: int = 4
