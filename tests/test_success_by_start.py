@@ -47,25 +47,20 @@ def test_a_folder_without_episodes_is_refused(tmp_path):
 
 
 def test_episodes_keeps_the_first_tasks_of_a_folder(tmp_path):
-    from mani_dock.learning.evaluation import EPISODE_FIELDS
+    from mani_dock.learning.evaluation import write_episodes
 
-    lines = [",".join(EPISODE_FIELDS)]
-    for i in range(4):  # tasks 0-1 docked from 2 m, tasks 2-3 crashed
-        row = dict(
+    rows = [  # tasks 0-1 docked, tasks 2-3 crashed
+        dict(
+            task(5.0, i < 2, collision=i >= 2),
             episode=i,
             seed=100000 + i,
-            initial_distance_m=2.0,
-            initial_bearing_deg=5.0,
-            initial_heading_offset_deg=0.0,
             obstacles_placed=0,
-            success=i < 2,
-            collision=i >= 2,
             steps=50,
-            time_s=5.0,
             **{"return": 1.0},
         )
-        lines.append(",".join(str(row[k]) for k in EPISODE_FIELDS))
-    (tmp_path / "episodes.csv").write_text("\n".join(lines) + "\n")
+        for i in range(4)
+    ]
+    write_episodes(tmp_path / "episodes.csv", rows)
     every = success_by_start.main(success_by_start.Args(folders=(tmp_path,)))[str(tmp_path)]
     first = success_by_start.main(success_by_start.Args(folders=(tmp_path,), episodes=2))
     assert every["tasks"] == 4 and every["docked"] == 0.5
