@@ -329,6 +329,44 @@ def test_driving_into_furniture_fails():
     env.close()
 
 
+def _drive_into_obstacle(**kwargs):
+    """Steps of driving at 0.5 m/s into an obstacle stood 1 m ahead: (rewards, infos, ended)."""
+    from mani_skill.utils.structs import Pose
+
+    env = gym.make("MobileDock-v1", obs_mode="state", furniture=0, obstacles=1, **kwargs)
+    u = env.unwrapped
+    env.reset(seed=0)
+    x, y, yaw = u.agent.base_pose_2d[0].tolist()
+    ahead = torch.tensor([[x + math.cos(yaw), y + math.sin(yaw), 0.0]])
+    u.obstacles[0].set_pose(Pose.create_from_pq(ahead, torch.tensor([[1.0, 0, 0, 0]])))
+    rewards, infos, ended = [], [], False
+    for _ in range(40):
+        _, reward, terminated, _, info = env.step(np.array([0.5, 0.0, 0.0], np.float32))
+        rewards.append(float(reward))
+        infos.append(info)
+        if bool(terminated):
+            ended = True
+            break
+    env.close()
+    return rewards, infos, ended
+
+
+def test_an_obstacle_contact_ends_the_episode_unless_asked_not_to():
+    rewards, infos, ended = _drive_into_obstacle()
+    assert ended and bool(infos[-1]["fail"]) and not bool(infos[-1]["obstacle_contact"])
+    crash_at = len(rewards)
+    rewards, infos, ended = _drive_into_obstacle(obstacle_contact_ends_episode=False)
+    assert not ended and not any(bool(i["fail"]) for i in infos)
+    touching = [bool(i["obstacle_contact"]) for i in infos]
+    assert touching[crash_at - 1] and sum(touching) >= 40 - crash_at  # pushing on: still touching
+    # every step in contact costs the collision penalty, on top of the shaped term
+    assert all(
+        -0.1 - 1.01e-3 <= r <= -0.1 + 1.01e-3 for r, t in zip(rewards, touching, strict=True) if t
+    )
+    assert int(infos[-1]["obstacle_contact_steps"]) == sum(touching)
+    assert int(infos[0]["obstacle_contact_steps"]) == 0
+
+
 def test_max_s_scales_the_shaped_reward():
     rewards = {}
     for max_steps in (1000, 5000):

@@ -65,6 +65,8 @@ class EnvConfig:
 # MobileDock-v1's agent observations (head tilt, its velocity, base v and omega) flatten to
 # these first columns of the state; the laser ranges come next (tests/test_agent.py checks it)
 PROPRIOCEPTION_COLUMNS = 4
+# MobileDock-v1's info keys about a whole episode, copied into each finished episode's metrics
+EPISODE_TASK_KEYS = ("obstacles_placed", "obstacle_contact_steps")
 
 
 def laser_columns(beams: int = LidarSpec.beams) -> tuple[int, int]:
@@ -269,17 +271,17 @@ class DockVectorEnv:
 
     def _finished(self, info) -> list[dict]:
         """Metrics of the episodes that ended this step: return, length, success, fail, and
-        on MobileDock-v1 the obstacles it placed."""
+        on MobileDock-v1 the obstacles it placed and its steps touching one."""
         done = []
         if self.gpu:
             if "final_info" in info:
                 mask = info["_final_info"]
-                ep = info["final_info"]["episode"]
-                placed = info["final_info"].get("obstacles_placed")
+                final = info["final_info"]
                 for i in torch.nonzero(mask).flatten().tolist():
-                    done.append({k: float(v[i]) for k, v in ep.items()})
-                    if placed is not None:
-                        done[-1]["obstacles_placed"] = float(placed[i])
+                    done.append({k: float(v[i]) for k, v in final["episode"].items()})
+                    for key in EPISODE_TASK_KEYS:
+                        if key in final:
+                            done[-1][key] = float(final[key][i])
             return done
         final = info.get("final_info", {})
         if "episode" in final:
@@ -287,8 +289,9 @@ class DockVectorEnv:
                 done.append(
                     {k: float(v[i]) for k, v in final["episode"].items() if not k.startswith("_")}
                 )
-                if "obstacles_placed" in final:
-                    done[-1]["obstacles_placed"] = float(final["obstacles_placed"][i])
+                for key in EPISODE_TASK_KEYS:
+                    if key in final:
+                        done[-1][key] = float(final[key][i])
         return done
 
     def task_attr(self, name: str):

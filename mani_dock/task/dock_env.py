@@ -122,6 +122,10 @@ class MobileDockEnv(BaseEnv):
       -`collision_penalty` (0.1) for the crash that ends an episode. The paper does not say what
       a crash costs; without a cost, ending the episode on a wall beats -1/Max_s per step of
       searching, and PPO learns to crash; at 1, PPO learned to keep away from the station.
+      With ``obstacle_contact_ends_episode=False`` (a training option, an addition to the
+      paper) touching an obstacle does not end the episode: every step in contact costs
+      `collision_penalty`, docks nothing, and shows as ``info["obstacle_contact"]``, counted
+      over the episode in ``info["obstacle_contact_steps"]``; any other contact still fails.
 
     **Detection:** `detector=` picks who finds the pattern in the head camera ("oracle": the
     segmentation render; "classical": OpenCV; "model": a fine-tuned checkpoint, the shipped
@@ -171,6 +175,7 @@ class MobileDockEnv(BaseEnv):
         success_distance: float = 0.05,
         success_heading_deg: float = 10.0,
         collision_penalty: float = 0.1,
+        obstacle_contact_ends_episode: bool = True,
         reward_max_steps: int = MAX_EPISODE_STEPS,
         camera_width: int = 128,
         camera_height: int = 96,
@@ -223,6 +228,7 @@ class MobileDockEnv(BaseEnv):
         if collision_penalty < 0:
             raise ValueError(f"collision_penalty must be >= 0, got {collision_penalty}")
         self.collision_penalty = float(collision_penalty)
+        self.obstacle_contact_ends_episode = bool(obstacle_contact_ends_episode)
         self.head_camera = HeadCameraSpec(camera_width, camera_height, camera_fov_deg)
         self.lidar = LidarSpec(lidar_beams, lidar_fov_deg, lidar_max_range)
         self.room = RoomSpec(
@@ -423,6 +429,7 @@ class MobileDockEnv(BaseEnv):
         self.furniture_radius = torch.linalg.norm(self.furniture_half, dim=-1)
         self.obstacle_radius = torch.linalg.norm(self.obstacle_half, dim=-1)
         self.obstacles_placed = torch.zeros(n, dtype=torch.int32, device=self.device)
+        self.obstacle_contact_steps = torch.zeros(n, dtype=torch.int32, device=self.device)
         st = self.station_spec
         self.dock_xy = torch.tensor([st.dock_x, 0.0], device=self.device)
         self.docked_base_xy = self.dock_xy - torch.tensor(
@@ -507,6 +514,7 @@ class MobileDockEnv(BaseEnv):
                     keep_xy.append(xy)
                     keep_r.append(torch.where(placing, radii[:, k], -1.0))
             self.obstacles_placed[env_idx] = self.num_obstacles * placing.int()
+            self.obstacle_contact_steps[env_idx] = 0
             for k, piece in enumerate(self.furniture):
                 radius = self.furniture_radius[env_idx, k]
                 xy, yaw = self._furniture_candidates(room_min, room_max, radius, 32)
@@ -608,6 +616,13 @@ class MobileDockEnv(BaseEnv):
         return compose(self.odometry_pose, self.laser_mount.to(self.odometry_pose.device))
 
     # ------------------------------------------------------------------ evaluation
+    def step(self, action):
+        """ManiSkill's step, keeping each episode's count of steps touching an obstacle."""
+        out = super().step(action)
+        # the episode's count so far, this step's included (evaluate's info)
+        self.obstacle_contact_steps = out[-1]["obstacle_contact_steps"].clone()
+        return out
+
     def evaluate(self) -> dict[str, torch.Tensor]:
         pose2d = self.agent.base_pose_2d
         contacts_xy = self.agent.charging_contacts_link.pose.p[:, :2]
@@ -616,12 +631,24 @@ class MobileDockEnv(BaseEnv):
         )
         link_forces = self.agent.robot.get_net_contact_forces(self.agent.body_link_names)
         dock_push = self.scene.get_pairwise_contact_forces(self.agent.base_link, self.dock_face)
-        other_force = torch.linalg.norm(link_forces.sum(1) - dock_push, dim=-1)
+        other = link_forces.sum(1) - dock_push
+        touching = torch.zeros_like(distance, dtype=torch.bool)
+        if self.num_obstacles and not self.obstacle_contact_ends_episode:
+            obstacle_push = sum(
+                self.scene.get_pairwise_contact_forces(link, obstacle)
+                for link in self.agent.robot.get_links()
+                for obstacle in self.obstacles
+            )
+            touching = torch.linalg.norm(obstacle_push, dim=-1) > self.collision_force_threshold
+            other = other - obstacle_push
+        other_force = torch.linalg.norm(other, dim=-1)
         collision = other_force > self.collision_force_threshold
         success = (distance < self.success_distance) & (heading.abs() < self.success_heading)
         return dict(
-            success=success & ~collision,
+            success=success & ~collision & ~touching,
             fail=collision,
+            obstacle_contact=touching,
+            obstacle_contact_steps=self.obstacle_contact_steps + touching.int(),
             dock_distance=distance,
             dock_heading_error=heading,
             dock_pose=self.dock_pose(),
@@ -792,7 +819,8 @@ class MobileDockEnv(BaseEnv):
             self.max_pattern_area,
             self.reward_max_steps,
         )
-        return shaped + info["success"].float() - self.collision_penalty * info["fail"].float()
+        crashed = info["fail"] | info["obstacle_contact"]
+        return shaped + info["success"].float() - self.collision_penalty * crashed.float()
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
         """Equal to the dense reward: eq. 3 is normalized by Max_s already (returns <= ~2)."""
