@@ -170,11 +170,11 @@ class Args:
     collision_penalty: float = 0.1
     """subtracted from the shaped reward on a crash: enough to make crashing a loss, small enough
     that it does not teach the policy to stand still (1.0 did: results/fig5_cpu_attempts.json)"""
-    obstacle_contact_continues: bool = False
-    """training episodes go on when the robot touches an obstacle, each step in contact costing
-    --collision-penalty (MobileDock-v1(obstacle_contact_ends_episode=False)), so the way round
-    is explored from where a crash would have ended it; evaluation keeps the task's rule (a
-    touch fails) and the curriculum counts a cluttered episode that touched as not docked"""
+    obstacle_contact_seconds: float = 0.0
+    """> 0: a training episode fails only after touching obstacles this long, each step in
+    contact costing --collision-penalty (MobileDock-v1(obstacle_contact_seconds=...)), so the way
+    round is explored from where a crash would have ended it; evaluation keeps the task's rule
+    (a touch fails) and the curriculum counts a cluttered episode that touched as not docked"""
     reward_max_steps: int = MAX_EPISODE_STEPS
     """Max_s of the shaped reward (eq. 3 pays at most 1/Max_s a step): by default the evaluation's
     1000-step limit; the paper's was its 5k-step training episodes"""
@@ -211,7 +211,7 @@ DOCK_ONLY_ARGS = dict(
     laser_memory=False,
     shield=False,
     collision_penalty=0.1,
-    obstacle_contact_continues=False,
+    obstacle_contact_seconds=0.0,
     reward_max_steps=MAX_EPISODE_STEPS,
     curriculum=False,
     curriculum_first_distance=EASY_DISTANCE,
@@ -296,12 +296,12 @@ def env_config(args: Args, control_mode: str) -> EnvConfig:
 
 def training_env_kwargs(args: Args, config: EnvConfig) -> dict:
     """The training envs' kwargs: the evaluation envs' (`config`) with the training episode's
-    step limit and, with --obstacle-contact-continues, obstacle contacts that do not end it."""
+    step limit and, with --obstacle-contact-seconds, the time it may touch obstacles."""
     if args.env_id != DOCK_ENV_ID:
         return dict(config.env_kwargs)
     kwargs = {"max_episode_steps": args.train_episode_steps} | config.env_kwargs
-    if args.obstacle_contact_continues:
-        kwargs["obstacle_contact_ends_episode"] = False
+    if args.obstacle_contact_seconds:
+        kwargs["obstacle_contact_seconds"] = args.obstacle_contact_seconds
     return kwargs
 
 
@@ -348,8 +348,12 @@ def main(args: Args) -> dict:
         raise SystemExit(
             f"--obstacle-envs must be in [0, --num-envs {args.num_envs}], got {args.obstacle_envs}"
         )
-    if args.obstacle_contact_continues and not args.obstacles:
-        raise SystemExit("--obstacle-contact-continues is about --obstacles: it needs them")
+    if not args.obstacle_contact_seconds >= 0:
+        raise SystemExit(
+            f"--obstacle-contact-seconds must be >= 0, got {args.obstacle_contact_seconds}"
+        )
+    if args.obstacle_contact_seconds and not args.obstacles:
+        raise SystemExit("--obstacle-contact-seconds is about --obstacles: it needs them")
     if args.obstacle_curriculum and not (args.obstacles and args.curriculum):
         raise SystemExit("--obstacle-curriculum moves --obstacles in after the start curriculum")
     try:  # the curriculum's own checks, before any work

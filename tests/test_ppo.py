@@ -13,10 +13,10 @@ from mani_dock.ppo import Args, env_config, main, run_options, training_env_kwar
 
 def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
     # one of the two envs holds its obstacles back until the curriculum's last level, then
-    # places them off the line (the obstacle curriculum's first level); touching one does not
-    # end a training episode
+    # places them off the line (the obstacle curriculum's first level); a training episode may
+    # touch them for a second
     clutter = dict(
-        obstacles=2, obstacle_envs=1, obstacle_curriculum=True, obstacle_contact_continues=True
+        obstacles=2, obstacle_envs=1, obstacle_curriculum=True, obstacle_contact_seconds=1.0
     )
     threads = torch.get_num_threads()
     main(ppo_args(tmp_path, **clutter))
@@ -128,8 +128,10 @@ def test_ppo_rejects_bad_options(tmp_path, ppo_args):
         main(ppo_args(tmp_path, obstacle_envs=1))
     with pytest.raises(SystemExit, match="--obstacle-curriculum moves --obstacles"):
         main(ppo_args(tmp_path, obstacle_curriculum=True))
-    with pytest.raises(SystemExit, match="--obstacle-contact-continues is about --obstacles"):
-        main(ppo_args(tmp_path, obstacle_contact_continues=True))
+    with pytest.raises(SystemExit, match="--obstacle-contact-seconds is about --obstacles"):
+        main(ppo_args(tmp_path, obstacle_contact_seconds=1.0))
+    with pytest.raises(SystemExit, match="--obstacle-contact-seconds must be >= 0"):
+        main(ppo_args(tmp_path, obstacles=2, obstacle_contact_seconds=-1.0))
     for alone in (dict(obstacles=2), dict(curriculum=False)):
         with pytest.raises(SystemExit, match="--failure-weighted-starts take over"):
             main(ppo_args(tmp_path, failure_weighted_starts=True, curriculum_demote_at=0, **alone))
@@ -173,13 +175,13 @@ def test_the_training_envs_run_the_chosen_detector():
 
 
 def test_obstacle_contacts_go_on_in_the_training_envs_only():
-    args = Args(obstacles=2, obstacle_contact_continues=True)
+    args = Args(obstacles=2, obstacle_contact_seconds=1.0)
     config = env_config(args, "pd_base_vel_tilt_pos")
-    assert "obstacle_contact_ends_episode" not in config.env_kwargs  # the evaluation envs'
+    assert "obstacle_contact_seconds" not in config.env_kwargs  # the evaluation envs'
     train = training_env_kwargs(args, config)
-    assert train["obstacle_contact_ends_episode"] is False
+    assert train["obstacle_contact_seconds"] == 1.0
     assert train["max_episode_steps"] == args.train_episode_steps
-    assert "obstacle_contact_ends_episode" not in training_env_kwargs(Args(obstacles=2), config)
+    assert "obstacle_contact_seconds" not in training_env_kwargs(Args(obstacles=2), config)
 
 
 def test_the_shaped_rewards_max_s_reaches_the_training_envs(tmp_path, ppo_args):

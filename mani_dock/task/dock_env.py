@@ -122,10 +122,11 @@ class MobileDockEnv(BaseEnv):
       -`collision_penalty` (0.1) for the crash that ends an episode. The paper does not say what
       a crash costs; without a cost, ending the episode on a wall beats -1/Max_s per step of
       searching, and PPO learns to crash; at 1, PPO learned to keep away from the station.
-      With ``obstacle_contact_ends_episode=False`` (a training option, an addition to the
-      paper) touching an obstacle does not end the episode: every step in contact costs
-      `collision_penalty`, docks nothing, and shows as ``info["obstacle_contact"]``, counted
-      over the episode in ``info["obstacle_contact_steps"]``; any other contact still fails.
+      With ``obstacle_contact_seconds`` > 0 (a training option, an addition to the paper) the
+      robot may touch obstacles for that long in an episode before it fails: meanwhile every
+      step in contact costs `collision_penalty`, docks nothing and shows as
+      ``info["obstacle_contact"]``, counted in ``info["obstacle_contact_steps"]``; any other
+      contact still fails at once.
 
     **Detection:** `detector=` picks who finds the pattern in the head camera ("oracle": the
     segmentation render; "classical": OpenCV; "model": a fine-tuned checkpoint, the shipped
@@ -175,7 +176,7 @@ class MobileDockEnv(BaseEnv):
         success_distance: float = 0.05,
         success_heading_deg: float = 10.0,
         collision_penalty: float = 0.1,
-        obstacle_contact_ends_episode: bool = True,
+        obstacle_contact_seconds: float = 0.0,
         reward_max_steps: int = MAX_EPISODE_STEPS,
         camera_width: int = 128,
         camera_height: int = 96,
@@ -213,6 +214,7 @@ class MobileDockEnv(BaseEnv):
             success_distance=success_distance,
             success_heading_deg=success_heading_deg,
             collision_penalty=collision_penalty,
+            obstacle_contact_seconds=obstacle_contact_seconds,
             camera_fov_deg=camera_fov_deg,
             lidar_fov_deg=lidar_fov_deg,
             lidar_max_range=lidar_max_range,
@@ -228,7 +230,12 @@ class MobileDockEnv(BaseEnv):
         if collision_penalty < 0:
             raise ValueError(f"collision_penalty must be >= 0, got {collision_penalty}")
         self.collision_penalty = float(collision_penalty)
-        self.obstacle_contact_ends_episode = bool(obstacle_contact_ends_episode)
+        if obstacle_contact_seconds < 0:
+            raise ValueError(
+                f"obstacle_contact_seconds must be >= 0, got {obstacle_contact_seconds}"
+            )
+        # contact steps an episode may spend on obstacles: 0, the task's rule, fails the first
+        self.obstacle_contact_limit = round(obstacle_contact_seconds * CONTROL_FREQ)
         self.head_camera = HeadCameraSpec(camera_width, camera_height, camera_fov_deg)
         self.lidar = LidarSpec(lidar_beams, lidar_fov_deg, lidar_max_range)
         self.room = RoomSpec(
@@ -633,7 +640,7 @@ class MobileDockEnv(BaseEnv):
         dock_push = self.scene.get_pairwise_contact_forces(self.agent.base_link, self.dock_face)
         other = link_forces.sum(1) - dock_push
         touching = torch.zeros_like(distance, dtype=torch.bool)
-        if self.num_obstacles and not self.obstacle_contact_ends_episode:
+        if self.num_obstacles and self.obstacle_contact_limit:
             obstacle_push = sum(
                 self.scene.get_pairwise_contact_forces(link, obstacle)
                 for link in self.agent.robot.get_links()
@@ -642,13 +649,16 @@ class MobileDockEnv(BaseEnv):
             touching = torch.linalg.norm(obstacle_push, dim=-1) > self.collision_force_threshold
             other = other - obstacle_push
         other_force = torch.linalg.norm(other, dim=-1)
-        collision = other_force > self.collision_force_threshold
+        contact_steps = self.obstacle_contact_steps + touching.int()
+        collision = (other_force > self.collision_force_threshold) | (
+            contact_steps > self.obstacle_contact_limit
+        )
         success = (distance < self.success_distance) & (heading.abs() < self.success_heading)
         return dict(
             success=success & ~collision & ~touching,
             fail=collision,
             obstacle_contact=touching,
-            obstacle_contact_steps=self.obstacle_contact_steps + touching.int(),
+            obstacle_contact_steps=contact_steps,
             dock_distance=distance,
             dock_heading_error=heading,
             dock_pose=self.dock_pose(),
