@@ -7,12 +7,15 @@ Outcomes are docked, crash (collision) and time-out; only the tasks both folders
 with `--episodes`, the first that many) are compared, by task index and seed. Prints the
 changed tasks (at most 50) and, last, JSON with the count of each "before -> after" pair, the
 tasks only one of the two docked, and McNemar's exact p-value of that split (below 0.05: the
-docking rates differ by more than the luck of these tasks).
+docking rates differ by more than the luck of these tasks); then, over the tasks both docked,
+the median time of each, how many docked sooner after and later, and the sign test's p-value
+of that split (the same binomial tail).
 """
 
 from __future__ import annotations
 
 import json
+import statistics
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,6 +65,18 @@ def main(args: Args) -> dict:
         docked_only_after=only_after,
         mcnemar_p=round(mcnemar_p(only_before, only_after), 4),
     )
+    both = [i for i in shared if before[i]["success"] and after[i]["success"]]
+    if both:
+        sooner = sum(after[i]["time_s"] < before[i]["time_s"] for i in both)
+        later = sum(after[i]["time_s"] > before[i]["time_s"] for i in both)
+        result |= dict(
+            both_docked=len(both),
+            median_time_s_before=statistics.median(before[i]["time_s"] for i in both),
+            median_time_s_after=statistics.median(after[i]["time_s"] for i in both),
+            docked_sooner_after=sooner,
+            docked_later_after=later,
+            time_sign_p=round(mcnemar_p(sooner, later), 4),
+        )
     print(json.dumps(result))
     return result
 

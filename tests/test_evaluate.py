@@ -319,6 +319,12 @@ def test_two_evaluations_of_the_same_tasks_compare_task_by_task(tmp_path):
     assert result["pairs"] == {"crash -> docked": 1, "docked -> crash": 1}
     assert (result["docked_only_before"], result["docked_only_after"]) == (1, 1)
     assert result["mcnemar_p"] == 1.0
+    assert "both_docked" not in result  # no task docked in both
+    write_episodes(tmp_path / "b" / "episodes.csv", [_row(0, time_s=8.0), _row(1), _row(2)])
+    result = compare.main(compare.Args(tmp_path / "a", tmp_path / "b"))
+    assert result["both_docked"] == 2 and result["median_time_s_after"] == 9.0
+    assert (result["docked_sooner_after"], result["docked_later_after"]) == (1, 0)
+    assert result["median_time_s_before"] == 10.0 and result["time_sign_p"] == 1.0
     assert compare.main(compare.Args(tmp_path / "a", tmp_path / "b", episodes=1))["tasks"] == 1
     with pytest.raises(SystemExit, match="no episodes.csv"):
         compare.main(compare.Args(tmp_path / "a", tmp_path / "c"))
