@@ -306,39 +306,17 @@ def test_success_at_dock_pose_and_sparse_reward(state_env):
     assert not bool(info["success"]) and float(reward) == 0.0
 
 
-def test_driving_into_furniture_fails():
-    env = gym.make("MobileDock-v1", obs_mode="state", furniture=1)
-    u = env.unwrapped
-    env.reset(seed=0)
-    piece = u.furniture[0]
-    # put the piece 1 m ahead of the robot, then drive into it
-    x, y, yaw = u.agent.base_pose_2d[0].tolist()
-    ahead = torch.tensor([[x + math.cos(yaw), y + math.sin(yaw), 0.0]])
+def _drive_into(piece: str, **kwargs):
+    """Steps of driving at 0.5 m/s into the first of `piece` ("furniture" or "obstacles") stood
+    1 m ahead of the start: (rewards, infos, ended)."""
     from mani_skill.utils.structs import Pose
 
-    piece.set_pose(Pose.create_from_pq(ahead, torch.tensor([[1.0, 0, 0, 0]])))
-    failed = False
-    for _ in range(40):
-        _, reward, terminated, _, info = env.step(np.array([0.5, 0.0, 0.0], np.float32))
-        if bool(terminated):
-            failed = bool(info["fail"])
-            break
-    assert failed and not bool(info["success"])
-    # the crash costs the collision penalty on top of the shaped term (at most 1/Max_s)
-    assert -0.1 - 1.01e-3 <= float(reward) <= -0.1 + 1.01e-3
-    env.close()
-
-
-def _drive_into_obstacle(**kwargs):
-    """Steps of driving at 0.5 m/s into an obstacle stood 1 m ahead: (rewards, infos, ended)."""
-    from mani_skill.utils.structs import Pose
-
-    env = gym.make("MobileDock-v1", obs_mode="state", furniture=0, obstacles=1, **kwargs)
+    env = gym.make("MobileDock-v1", obs_mode="state", **{"furniture": 0, piece: 1}, **kwargs)
     u = env.unwrapped
     env.reset(seed=0)
     x, y, yaw = u.agent.base_pose_2d[0].tolist()
     ahead = torch.tensor([[x + math.cos(yaw), y + math.sin(yaw), 0.0]])
-    u.obstacles[0].set_pose(Pose.create_from_pq(ahead, torch.tensor([[1.0, 0, 0, 0]])))
+    getattr(u, piece)[0].set_pose(Pose.create_from_pq(ahead, torch.tensor([[1.0, 0, 0, 0]])))
     rewards, infos, ended = [], [], False
     for _ in range(40):
         _, reward, terminated, _, info = env.step(np.array([0.5, 0.0, 0.0], np.float32))
@@ -351,11 +329,18 @@ def _drive_into_obstacle(**kwargs):
     return rewards, infos, ended
 
 
+def test_driving_into_furniture_fails():
+    rewards, infos, ended = _drive_into("furniture")
+    assert ended and bool(infos[-1]["fail"]) and not bool(infos[-1]["success"])
+    # the crash costs the collision penalty on top of the shaped term (at most 1/Max_s)
+    assert -0.1 - 1.01e-3 <= rewards[-1] <= -0.1 + 1.01e-3
+
+
 def test_an_obstacle_contact_fails_at_once_or_after_the_time_allowed():
-    rewards, infos, ended = _drive_into_obstacle()
+    rewards, infos, ended = _drive_into("obstacles")
     assert ended and bool(infos[-1]["fail"]) and not bool(infos[-1]["obstacle_contact"])
     crash_at = len(rewards)
-    rewards, infos, ended = _drive_into_obstacle(obstacle_contact_seconds=1.0)
+    rewards, infos, ended = _drive_into("obstacles", obstacle_contact_seconds=1.0)
     touching = [bool(i["obstacle_contact"]) for i in infos]
     # pushing on, it touches from where it crashed before, for 10 steps, and fails at the 11th
     assert ended and bool(infos[-1]["fail"]) and not any(bool(i["fail"]) for i in infos[:-1])

@@ -69,6 +69,14 @@ PROPRIOCEPTION_COLUMNS = 4
 EPISODE_TASK_KEYS = ("obstacles_placed", "obstacle_contact_steps")
 
 
+def _episode_metrics(final: dict, i: int) -> dict:
+    """Env `i`'s finished episode in a final info: its ManiSkill "episode" stats and the task's
+    whole-episode keys."""
+    done = {k: float(v[i]) for k, v in final["episode"].items() if not k.startswith("_")}
+    done.update({key: float(final[key][i]) for key in EPISODE_TASK_KEYS if key in final})
+    return done
+
+
 def laser_columns(beams: int = LidarSpec.beams) -> tuple[int, int]:
     """[start, stop) of the laser ranges in the flattened state of the learning envs."""
     return PROPRIOCEPTION_COLUMNS, PROPRIOCEPTION_COLUMNS + beams
@@ -278,20 +286,12 @@ class DockVectorEnv:
                 mask = info["_final_info"]
                 final = info["final_info"]
                 for i in torch.nonzero(mask).flatten().tolist():
-                    done.append({k: float(v[i]) for k, v in final["episode"].items()})
-                    for key in EPISODE_TASK_KEYS:
-                        if key in final:
-                            done[-1][key] = float(final[key][i])
+                    done.append(_episode_metrics(final, i))
             return done
         final = info.get("final_info", {})
         if "episode" in final:
             for i in np.nonzero(final["_episode"])[0]:
-                done.append(
-                    {k: float(v[i]) for k, v in final["episode"].items() if not k.startswith("_")}
-                )
-                for key in EPISODE_TASK_KEYS:
-                    if key in final:
-                        done[-1][key] = float(final[key][i])
+                done.append(_episode_metrics(final, i))
         return done
 
     def task_attr(self, name: str):

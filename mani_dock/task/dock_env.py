@@ -626,8 +626,8 @@ class MobileDockEnv(BaseEnv):
     def step(self, action):
         """ManiSkill's step, keeping each episode's count of steps touching an obstacle."""
         out = super().step(action)
-        # the episode's count so far, this step's included (evaluate's info)
-        self.obstacle_contact_steps = out[-1]["obstacle_contact_steps"].clone()
+        if self.obstacle_contact_limit:  # the episode's count so far, this step's included
+            self.obstacle_contact_steps = out[-1]["obstacle_contact_steps"].clone()
         return out
 
     def evaluate(self) -> dict[str, torch.Tensor]:
@@ -639,7 +639,8 @@ class MobileDockEnv(BaseEnv):
         link_forces = self.agent.robot.get_net_contact_forces(self.agent.body_link_names)
         dock_push = self.scene.get_pairwise_contact_forces(self.agent.base_link, self.dock_face)
         other = link_forces.sum(1) - dock_push
-        touching = torch.zeros_like(distance, dtype=torch.bool)
+        touching = over_limit = torch.zeros_like(distance, dtype=torch.bool)
+        contact_steps = self.obstacle_contact_steps
         if self.num_obstacles and self.obstacle_contact_limit:
             obstacle_push = sum(
                 self.scene.get_pairwise_contact_forces(link, obstacle)
@@ -648,11 +649,10 @@ class MobileDockEnv(BaseEnv):
             )
             touching = torch.linalg.norm(obstacle_push, dim=-1) > self.collision_force_threshold
             other = other - obstacle_push
+            contact_steps = contact_steps + touching.int()
+            over_limit = contact_steps > self.obstacle_contact_limit
         other_force = torch.linalg.norm(other, dim=-1)
-        contact_steps = self.obstacle_contact_steps + touching.int()
-        collision = (other_force > self.collision_force_threshold) | (
-            contact_steps > self.obstacle_contact_limit
-        )
+        collision = (other_force > self.collision_force_threshold) | over_limit
         success = (distance < self.success_distance) & (heading.abs() < self.success_heading)
         return dict(
             success=success & ~collision & ~touching,
