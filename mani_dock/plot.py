@@ -44,7 +44,6 @@ LEARNING_TAGS = {
     # the episodes of the envs that placed obstacles (`ppo --obstacles`), apart
     "cluttered_docked": "train_obstacles/success_once",
     "cluttered_crashed": "train_obstacles/fail_once",
-    "cluttered_touched": "train_obstacles/touched",  # `ppo --obstacle-contact-seconds`
     # their obstacles move onto the line with it (`ppo --obstacle-curriculum`)
     "obstacle_curriculum_level": "charts/obstacle_curriculum_level",
 }

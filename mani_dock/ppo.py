@@ -170,11 +170,6 @@ class Args:
     collision_penalty: float = 0.1
     """subtracted from the shaped reward on a crash: enough to make crashing a loss, small enough
     that it does not teach the policy to stand still (1.0 did: results/fig5_cpu_attempts.json)"""
-    obstacle_contact_seconds: float = 0.0
-    """> 0: a training episode fails only after touching obstacles this long, each step in
-    contact costing --collision-penalty (MobileDock-v1(obstacle_contact_seconds=...)), so the way
-    round is explored from where a crash would have ended it; evaluation keeps the task's rule
-    (a touch fails) and the curriculum counts a cluttered episode that touched as not docked"""
     reward_max_steps: int = MAX_EPISODE_STEPS
     """Max_s of the shaped reward (eq. 3 pays at most 1/Max_s a step): by default the evaluation's
     1000-step limit; the paper's was its 5k-step training episodes"""
@@ -211,7 +206,6 @@ DOCK_ONLY_ARGS = dict(
     laser_memory=False,
     shield=False,
     collision_penalty=0.1,
-    obstacle_contact_seconds=0.0,
     reward_max_steps=MAX_EPISODE_STEPS,
     curriculum=False,
     curriculum_first_distance=EASY_DISTANCE,
@@ -294,17 +288,6 @@ def env_config(args: Args, control_mode: str) -> EnvConfig:
     )
 
 
-def training_env_kwargs(args: Args, config: EnvConfig) -> dict:
-    """The training envs' kwargs: the evaluation envs' (`config`) with the training episode's
-    step limit and, with --obstacle-contact-seconds, the time it may touch obstacles."""
-    if args.env_id != DOCK_ENV_ID:
-        return dict(config.env_kwargs)
-    kwargs = {"max_episode_steps": args.train_episode_steps} | config.env_kwargs
-    if args.obstacle_contact_seconds:
-        kwargs["obstacle_contact_seconds"] = args.obstacle_contact_seconds
-    return kwargs
-
-
 def main(args: Args) -> dict:
     if args.num_envs <= 0 or args.num_steps <= 0 or args.total_timesteps <= 0:
         raise SystemExit("--num-envs, --num-steps and --total-timesteps must be positive")
@@ -348,12 +331,6 @@ def main(args: Args) -> dict:
         raise SystemExit(
             f"--obstacle-envs must be in [0, --num-envs {args.num_envs}], got {args.obstacle_envs}"
         )
-    if not args.obstacle_contact_seconds >= 0:
-        raise SystemExit(
-            f"--obstacle-contact-seconds must be >= 0, got {args.obstacle_contact_seconds}"
-        )
-    if args.obstacle_contact_seconds and not args.obstacles:
-        raise SystemExit("--obstacle-contact-seconds is about --obstacles: it needs them")
     if args.obstacle_curriculum and not (args.obstacles and args.curriculum):
         raise SystemExit("--obstacle-curriculum moves --obstacles in after the start curriculum")
     try:  # the curriculum's own checks, before any work
@@ -448,8 +425,10 @@ def main(args: Args) -> dict:
                 + recorded.differences(replace(wanted, discrete=False))
             )
     config = env_config(args, control_mode)
-    train_config = EnvConfig(**{**asdict(config), "env_kwargs": training_env_kwargs(args, config)})
-    envs = DockVectorEnv(train_config, device)
+    train_kwargs = (
+        {"max_episode_steps": args.train_episode_steps} if dock else {}
+    ) | config.env_kwargs
+    envs = DockVectorEnv(EnvConfig(**{**asdict(config), "env_kwargs": train_kwargs}), device)
     eval_config = EnvConfig(
         **{
             **asdict(config),
@@ -611,12 +590,10 @@ def main(args: Args) -> dict:
                 timed_out = not (ep.get("success_once") or ep.get("fail_once"))
                 writer.add_scalar("train/timed_out", float(timed_out), global_step)
                 if ep.get("obstacles_placed"):  # the cluttered envs' episodes, apart
-                    touched = ep.get("obstacle_contact_steps", 0) > 0
                     for key in ("success_once", "fail_once"):
                         writer.add_scalar(f"train_obstacles/{key}", ep[key], global_step)
-                    writer.add_scalar("train_obstacles/touched", float(touched), global_step)
                     if obstacle_curriculum is not None and obstacle_curriculum.record(
-                        ep["success_once"] > 0 and not touched
+                        ep["success_once"] > 0
                     ):
                         place_obstacles()
                 if curriculum is not None and curriculum.record(ep["success_once"] > 0):

@@ -336,21 +336,10 @@ def test_driving_into_furniture_fails():
     assert -0.1 - 1.01e-3 <= rewards[-1] <= -0.1 + 1.01e-3
 
 
-def test_an_obstacle_contact_fails_at_once_or_after_the_time_allowed():
+def test_driving_into_an_obstacle_fails():
     rewards, infos, ended = _drive_into("obstacles")
-    assert ended and bool(infos[-1]["fail"]) and not bool(infos[-1]["obstacle_contact"])
-    crash_at = len(rewards)
-    rewards, infos, ended = _drive_into("obstacles", obstacle_contact_seconds=1.0)
-    touching = [bool(i["obstacle_contact"]) for i in infos]
-    # pushing on, it touches from where it crashed before, for 10 steps, and fails at the 11th
-    assert ended and bool(infos[-1]["fail"]) and not any(bool(i["fail"]) for i in infos[:-1])
-    assert touching[crash_at - 1] and sum(touching) == 11 and len(rewards) == crash_at + 10
-    assert [int(i["obstacle_contact_steps"]) for i in infos[crash_at - 1 :]] == list(range(1, 12))
-    assert int(infos[0]["obstacle_contact_steps"]) == 0
-    # every step in contact costs the collision penalty once, on top of the shaped term
-    assert all(
-        -0.1 - 1.01e-3 <= r <= -0.1 + 1.01e-3 for r, t in zip(rewards, touching, strict=True) if t
-    )
+    assert ended and bool(infos[-1]["fail"]) and not bool(infos[-1]["success"])
+    assert -0.1 - 1.01e-3 <= rewards[-1] <= -0.1 + 1.01e-3
 
 
 def test_max_s_scales_the_shaped_reward():
@@ -409,7 +398,6 @@ def test_gym_make_with_module_prefix_needs_no_import():
         (dict(obstacles=-1), "obstacles"),
         (dict(lidar_beams=1), "lidar_beams"),
         (dict(collision_penalty=-1.0), "collision_penalty"),
-        (dict(obstacle_contact_seconds=-1.0), "obstacle_contact_seconds"),
         (dict(reward_max_steps=0), "reward_max_steps"),
         (dict(reward_max_steps=2.5), "reward_max_steps"),
         (dict(start_distance=(float("nan"), 4.0)), "start_distance"),

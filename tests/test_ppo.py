@@ -8,16 +8,13 @@ import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from mani_dock.perception.model import SCORE_THRESHOLD
-from mani_dock.ppo import Args, env_config, main, run_options, training_env_kwargs
+from mani_dock.ppo import Args, env_config, main, run_options
 
 
 def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
     # one of the two envs holds its obstacles back until the curriculum's last level, then
-    # places them off the line (the obstacle curriculum's first level); a training episode may
-    # touch them for a second
-    clutter = dict(
-        obstacles=2, obstacle_envs=1, obstacle_curriculum=True, obstacle_contact_seconds=1.0
-    )
+    # places them off the line (the obstacle curriculum's first level)
+    clutter = dict(obstacles=2, obstacle_envs=1, obstacle_curriculum=True)
     threads = torch.get_num_threads()
     main(ppo_args(tmp_path, **clutter))
     assert torch.get_num_threads() == threads  # the workers' one thread stays in the workers
@@ -48,7 +45,6 @@ def test_ppo_trains_evaluates_and_resumes(tmp_path, capsys, ppo_args):
     assert state["curriculum"]["level"] == 10 and state["obstacle_curriculum"]["level"] == 0
     logged = EventAccumulator(str(tmp_path / "tiny")).Reload().Tags()["scalars"]
     assert "train_obstacles/success_once" in logged  # the cluttered env placed its obstacles
-    assert "train_obstacles/touched" in logged
 
 
 def test_failure_weighted_starts_take_over_at_the_full_region_and_resume(tmp_path, ppo_args):
@@ -128,10 +124,6 @@ def test_ppo_rejects_bad_options(tmp_path, ppo_args):
         main(ppo_args(tmp_path, obstacle_envs=1))
     with pytest.raises(SystemExit, match="--obstacle-curriculum moves --obstacles"):
         main(ppo_args(tmp_path, obstacle_curriculum=True))
-    with pytest.raises(SystemExit, match="--obstacle-contact-seconds is about --obstacles"):
-        main(ppo_args(tmp_path, obstacle_contact_seconds=1.0))
-    with pytest.raises(SystemExit, match="--obstacle-contact-seconds must be >= 0"):
-        main(ppo_args(tmp_path, obstacles=2, obstacle_contact_seconds=-1.0))
     for alone in (dict(obstacles=2), dict(curriculum=False)):
         with pytest.raises(SystemExit, match="--failure-weighted-starts take over"):
             main(ppo_args(tmp_path, failure_weighted_starts=True, curriculum_demote_at=0, **alone))
@@ -172,16 +164,6 @@ def test_the_training_envs_run_the_chosen_detector():
     missing = env_config(Args(detector_miss_rate=0.2), "pd_base_vel_tilt_pos")
     assert missing.detector == "oracle"
     assert missing.env_kwargs["detector_kwargs"] == {"miss_rate": 0.2}
-
-
-def test_obstacle_contacts_go_on_in_the_training_envs_only():
-    args = Args(obstacles=2, obstacle_contact_seconds=1.0)
-    config = env_config(args, "pd_base_vel_tilt_pos")
-    assert "obstacle_contact_seconds" not in config.env_kwargs  # the evaluation envs'
-    train = training_env_kwargs(args, config)
-    assert train["obstacle_contact_seconds"] == 1.0
-    assert train["max_episode_steps"] == args.train_episode_steps
-    assert "obstacle_contact_seconds" not in training_env_kwargs(Args(obstacles=2), config)
 
 
 def test_the_shaped_rewards_max_s_reaches_the_training_envs(tmp_path, ppo_args):

@@ -66,7 +66,7 @@ class EnvConfig:
 # these first columns of the state; the laser ranges come next (tests/test_agent.py checks it)
 PROPRIOCEPTION_COLUMNS = 4
 # MobileDock-v1's info keys about a whole episode, copied into each finished episode's metrics
-EPISODE_TASK_KEYS = ("obstacles_placed", "obstacle_contact_steps")
+EPISODE_TASK_KEYS = ("obstacles_placed",)
 
 
 def _episode_metrics(final: dict, i: int) -> dict:
@@ -279,7 +279,7 @@ class DockVectorEnv:
 
     def _finished(self, info) -> list[dict]:
         """Metrics of the episodes that ended this step: return, length, success, fail, and
-        on MobileDock-v1 the obstacles it placed and its steps touching one."""
+        on MobileDock-v1 the obstacles it placed."""
         done = []
         if self.gpu:
             if "final_info" in info:

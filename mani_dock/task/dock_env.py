@@ -122,11 +122,6 @@ class MobileDockEnv(BaseEnv):
       -`collision_penalty` (0.1) for the crash that ends an episode. The paper does not say what
       a crash costs; without a cost, ending the episode on a wall beats -1/Max_s per step of
       searching, and PPO learns to crash; at 1, PPO learned to keep away from the station.
-      With ``obstacle_contact_seconds`` > 0 (a training option, an addition to the paper) the
-      robot may touch obstacles for that long in an episode before it fails: meanwhile every
-      step in contact costs `collision_penalty`, docks nothing and shows as
-      ``info["obstacle_contact"]``, counted in ``info["obstacle_contact_steps"]``; any other
-      contact still fails at once.
 
     **Detection:** `detector=` picks who finds the pattern in the head camera ("oracle": the
     segmentation render; "classical": OpenCV; "model": a fine-tuned checkpoint, the shipped
@@ -176,7 +171,6 @@ class MobileDockEnv(BaseEnv):
         success_distance: float = 0.05,
         success_heading_deg: float = 10.0,
         collision_penalty: float = 0.1,
-        obstacle_contact_seconds: float = 0.0,
         reward_max_steps: int = MAX_EPISODE_STEPS,
         camera_width: int = 128,
         camera_height: int = 96,
@@ -214,7 +208,6 @@ class MobileDockEnv(BaseEnv):
             success_distance=success_distance,
             success_heading_deg=success_heading_deg,
             collision_penalty=collision_penalty,
-            obstacle_contact_seconds=obstacle_contact_seconds,
             camera_fov_deg=camera_fov_deg,
             lidar_fov_deg=lidar_fov_deg,
             lidar_max_range=lidar_max_range,
@@ -230,12 +223,6 @@ class MobileDockEnv(BaseEnv):
         if collision_penalty < 0:
             raise ValueError(f"collision_penalty must be >= 0, got {collision_penalty}")
         self.collision_penalty = float(collision_penalty)
-        if obstacle_contact_seconds < 0:
-            raise ValueError(
-                f"obstacle_contact_seconds must be >= 0, got {obstacle_contact_seconds}"
-            )
-        # contact steps an episode may spend on obstacles: 0, the task's rule, fails the first
-        self.obstacle_contact_limit = round(obstacle_contact_seconds * CONTROL_FREQ)
         self.head_camera = HeadCameraSpec(camera_width, camera_height, camera_fov_deg)
         self.lidar = LidarSpec(lidar_beams, lidar_fov_deg, lidar_max_range)
         self.room = RoomSpec(
@@ -436,7 +423,6 @@ class MobileDockEnv(BaseEnv):
         self.furniture_radius = torch.linalg.norm(self.furniture_half, dim=-1)
         self.obstacle_radius = torch.linalg.norm(self.obstacle_half, dim=-1)
         self.obstacles_placed = torch.zeros(n, dtype=torch.int32, device=self.device)
-        self.obstacle_contact_steps = torch.zeros(n, dtype=torch.int32, device=self.device)
         st = self.station_spec
         self.dock_xy = torch.tensor([st.dock_x, 0.0], device=self.device)
         self.docked_base_xy = self.dock_xy - torch.tensor(
@@ -521,7 +507,6 @@ class MobileDockEnv(BaseEnv):
                     keep_xy.append(xy)
                     keep_r.append(torch.where(placing, radii[:, k], -1.0))
             self.obstacles_placed[env_idx] = self.num_obstacles * placing.int()
-            self.obstacle_contact_steps[env_idx] = 0
             for k, piece in enumerate(self.furniture):
                 radius = self.furniture_radius[env_idx, k]
                 xy, yaw = self._furniture_candidates(room_min, room_max, radius, 32)
@@ -623,13 +608,6 @@ class MobileDockEnv(BaseEnv):
         return compose(self.odometry_pose, self.laser_mount.to(self.odometry_pose.device))
 
     # ------------------------------------------------------------------ evaluation
-    def step(self, action):
-        """ManiSkill's step, keeping each episode's count of steps touching an obstacle."""
-        out = super().step(action)
-        if self.obstacle_contact_limit:  # the episode's count so far, this step's included
-            self.obstacle_contact_steps = out[-1]["obstacle_contact_steps"].clone()
-        return out
-
     def evaluate(self) -> dict[str, torch.Tensor]:
         pose2d = self.agent.base_pose_2d
         contacts_xy = self.agent.charging_contacts_link.pose.p[:, :2]
@@ -638,27 +616,12 @@ class MobileDockEnv(BaseEnv):
         )
         link_forces = self.agent.robot.get_net_contact_forces(self.agent.body_link_names)
         dock_push = self.scene.get_pairwise_contact_forces(self.agent.base_link, self.dock_face)
-        other = link_forces.sum(1) - dock_push
-        touching = over_limit = torch.zeros_like(distance, dtype=torch.bool)
-        contact_steps = self.obstacle_contact_steps
-        if self.num_obstacles and self.obstacle_contact_limit:
-            obstacle_push = sum(
-                self.scene.get_pairwise_contact_forces(link, obstacle)
-                for link in self.agent.robot.get_links()
-                for obstacle in self.obstacles
-            )
-            touching = torch.linalg.norm(obstacle_push, dim=-1) > self.collision_force_threshold
-            other = other - obstacle_push
-            contact_steps = contact_steps + touching.int()
-            over_limit = contact_steps > self.obstacle_contact_limit
-        other_force = torch.linalg.norm(other, dim=-1)
-        collision = (other_force > self.collision_force_threshold) | over_limit
+        other_force = torch.linalg.norm(link_forces.sum(1) - dock_push, dim=-1)
+        collision = other_force > self.collision_force_threshold
         success = (distance < self.success_distance) & (heading.abs() < self.success_heading)
         return dict(
-            success=success & ~collision & ~touching,
+            success=success & ~collision,
             fail=collision,
-            obstacle_contact=touching,
-            obstacle_contact_steps=contact_steps,
             dock_distance=distance,
             dock_heading_error=heading,
             dock_pose=self.dock_pose(),
@@ -829,8 +792,7 @@ class MobileDockEnv(BaseEnv):
             self.max_pattern_area,
             self.reward_max_steps,
         )
-        crashed = info["fail"] | info["obstacle_contact"]
-        return shaped + info["success"].float() - self.collision_penalty * crashed.float()
+        return shaped + info["success"].float() - self.collision_penalty * info["fail"].float()
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
         """Equal to the dense reward: eq. 3 is normalized by Max_s already (returns <= ~2)."""
