@@ -306,12 +306,12 @@ def test_success_at_dock_pose_and_sparse_reward(state_env):
     assert not bool(info["success"]) and float(reward) == 0.0
 
 
-def _drive_into(piece: str, **kwargs):
+def _drive_into(piece: str):
     """Steps of driving at 0.5 m/s into the first of `piece` ("furniture" or "obstacles") stood
     1 m ahead of the start: (rewards, infos, ended)."""
     from mani_skill.utils.structs import Pose
 
-    env = gym.make("MobileDock-v1", obs_mode="state", **{"furniture": 0, piece: 1}, **kwargs)
+    env = gym.make("MobileDock-v1", obs_mode="state", **{"furniture": 0, piece: 1})
     u = env.unwrapped
     env.reset(seed=0)
     x, y, yaw = u.agent.base_pose_2d[0].tolist()
